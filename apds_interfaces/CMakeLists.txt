@@ -1,0 +1,30 @@
+cmake_minimum_required(VERSION 3.8)
+project(apds_interfaces)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+
+# Alphabetical; each file opens with who publishes it and why (docs/interfaces.md).
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/AgvCommand.msg"
+  "msg/AgvState.msg"
+  "msg/Availability.msg"
+  "msg/DeliveryReport.msg"
+  "msg/DeliveryStatus.msg"
+  "msg/LockstepAck.msg"
+  "msg/LockstepTick.msg"
+  "msg/PackageQueue.msg"
+  "msg/PackageRequest.msg"
+  "msg/PickupRequest.msg"
+  "msg/SchedulerState.msg"
+  "msg/Selection.msg"
+  "msg/SimEvent.msg"
+  "msg/TopicCount.msg"
+  "srv/GetSchedulerState.srv"
+  "srv/ManageNodes.srv"
+  "srv/SetSchedulerState.srv"
+  "srv/SubmitRequest.srv"
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,6 @@
+# Everything a scheduling service knows: handed from the outgoing SS node to the incoming one
+# when /algorithm switches between FCFS and EDF, so that no package is lost or selected twice.
+
+PackageRequest[] pending     # waiting packages, arrival_time stamped, in arrival order
+uint32[] dispatched_ids      # packages already selected (never to be selected again)
+bool agv_available           # whether the DS last said the AGV is available

@@ -1,0 +1,1 @@
+"""APDS: an automated package delivery service on ROS 2 Jazzy (see README.md)."""

@@ -1,0 +1,68 @@
+"""Every ROS name of the system in one place: topics, services, nodes.
+
+Course topics keep the course's spelling (they are the ECS interface, and the ros_shim bridge
+maps them one to one); the APDS's internal links live under /apds, the simulator's own
+additions under /ecs. QoS per topic is chosen in ``apds_ros2.qos``.
+"""
+
+from typing import Final
+
+# --- Course topics (ECS <-> APDS), as the course simulator names them ----------------------
+REQUEST: Final = '/request'                 # PackageQueue, ECS -> APDS: the whole queue
+ADD_REQUEST: Final = '/addRequest'          # PackageRequest, anyone -> ECS: a new package
+PICKUP: Final = '/pickup'                   # PickupRequest, DS -> ECS
+DELIVERED: Final = '/delivered'             # DeliveryReport, DS -> ECS
+TIME: Final = '/time'                       # Float64 s, ECS -> APDS
+X_POSITION: Final = '/AGVxPosition'         # Float64 ft, ECS -> APDS
+Y_POSITION: Final = '/AGVyPosition'         # Float64 ft, ECS -> APDS
+ANGLE_POSITION: Final = '/AGVanglePosition'  # Float64 rad, ECS -> APDS
+ANGLE_POSITION_SPEC: Final = '/AVGanglePosition'  # the spec's spelling, published too
+DISPLACEMENT: Final = '/displacement'       # Float64 ft, ECS -> APDS: e(t)
+X_VELOCITY: Final = '/AGVxVelocity'         # Float64 ft/s, AGV -> ECS
+Y_VELOCITY: Final = '/AGVyVelocity'         # Float64 ft/s, AGV -> ECS
+ANGULAR_VELOCITY: Final = '/AGVangularVelocity'  # Float64 rad/s, AGV -> ECS
+ALGORITHM: Final = '/algorithm'             # String FCFS|EDF, ECS -> APDS
+
+# --- Internal APDS links ----------------------------------------------------------------
+SELECTED: Final = '/apds/selected'          # Selection, SS -> DS
+AVAILABLE: Final = '/apds/available'        # Availability, DS -> SS
+CMD: Final = '/apds/cmd'                    # AgvCommand, DS -> AGV
+AGV_STATE: Final = '/apds/agv/state'        # AgvState, AGV -> watchers
+DS_STATE: Final = '/apds/ds/state'          # DeliveryStatus, DS -> watchers
+
+# --- Simulator additions ------------------------------------------------------------------
+CLOCK: Final = '/clock'                     # rosgraph_msgs/Clock, ECS -> use_sim_time nodes
+EVENTS: Final = '/ecs/events'               # SimEvent, ECS -> anyone
+TICK: Final = '/ecs/tick'                   # LockstepTick, ECS -> lockstep participants
+ACK: Final = '/ecs/ack'                     # LockstepAck, participants -> ECS
+SUBMIT_REQUEST: Final = '/ecs/submit_request'  # SubmitRequest service, anyone -> ECS
+
+# --- Algorithms ---------------------------------------------------------------------------
+FCFS: Final = 'FCFS'
+EDF: Final = 'EDF'
+ALGORITHMS: Final = (FCFS, EDF)
+
+# --- Nodes --------------------------------------------------------------------------------
+AGV_NODE: Final = 'agv'
+SS_FCFS_NODE: Final = 'ss_fcfs'
+SS_EDF_NODE: Final = 'ss_edf'
+SS_NODE_FOR: Final = {FCFS: SS_FCFS_NODE, EDF: SS_EDF_NODE}
+DS_NODE: Final = 'ds'
+MANAGER_NODE: Final = 'apds_lifecycle_manager'
+SIM_NODE: Final = 'ecs_sim'
+BRIDGE_NODE: Final = 'ros_shim_bridge'
+
+# --- Services (relative names resolve under the node) -------------------------------------
+SS_GET_STATE: Final = '~/get_state_snapshot'   # GetSchedulerState
+SS_SET_STATE: Final = '~/load_state_snapshot'  # SetSchedulerState
+MANAGE_NODES: Final = '~/manage_nodes'         # ManageNodes
+IS_ACTIVE: Final = '~/is_active'               # std_srvs/Trigger
+
+# --- Course numbers (spec) ----------------------------------------------------------------
+EPSILON_1_FT: Final = 7.0
+EPSILON_2_FT: Final = 10.0
+ARRIVAL_RADIUS_FT: Final = 4.5 * EPSILON_2_FT   # 45 ft: "at" a house or the station
+STRAIGHT_SPEED_FTPS: Final = 30.0
+TURN_RATE_RADPS: Final = 3.141592653589793 / 16.0
+CONTROL_PERIOD_S: Final = 0.1                    # one /time reading = 0.1 s of sim time
+COURSE_REAL_TIME_FACTOR: Final = 2.0

@@ -1,0 +1,1 @@
+"""Deterministic lockstep time: the simulator's barrier and each node's side of it."""

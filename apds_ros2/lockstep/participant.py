@@ -1,0 +1,212 @@
+"""A node's side of the lockstep barrier (the protocol is in docs/lockstep.md).
+
+In lockstep mode the simulator publishes step k's data, then a LockstepTick carrying, per
+topic, how many messages every lockstep publisher has sent so far. A participant buffers what
+its gated subscriptions receive and, once it holds at least that many on each topic, hands
+exactly that many to the node's callbacks, lets the node react once, and acks with its own
+publish counts. Messages beyond the count belong to the next step and wait for it. Because
+every gated topic has a single writer at a time and DDS keeps one writer's order, each
+reaction sees exactly the same inputs run after run, whatever the machine's speed.
+
+In real-time mode the same node code runs unchanged: callbacks are called as messages arrive
+and the node reacts on every /time message.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.lifecycle import LifecyclePublisher
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
+from std_msgs.msg import Float64
+
+from apds_interfaces.msg import LockstepAck, LockstepTick, TopicCount
+from apds_ros2 import constants as c
+from apds_ros2.qos import qos_for
+
+StepCallback = Callable[[int, float], None]
+JOIN_POLL_PERIOD_S = 0.05
+
+
+class LockstepParticipant:
+    """Gates a node's inputs and reactions on the simulator's ticks.
+
+    ``on_step(step, time)`` is the node's one reaction per tick (step is -1 in real time).
+    Create in on_configure, ``close()`` in on_cleanup/on_shutdown.
+    """
+
+    def __init__(self, node: Node, *, lockstep: bool, on_step: StepCallback,
+                 callback_group: Any = None) -> None:
+        self._node = node
+        self.lockstep = lockstep
+        self._on_step = on_step
+        self._group = callback_group
+        self._subs: list[Subscription] = []
+        self._gated: dict[str, Callable[[Any], None]] = {}
+        self._buffer: dict[str, deque[Any]] = {}
+        self._received: dict[str, int] = {}
+        self._delivered: dict[str, int] = {}
+        self._offset: dict[str, int] = {}
+        self._published: dict[str, int] = {}
+        self._pending: LockstepTick | None = None
+        self._held_step: int | None = None
+        self._hold = False
+        self._joined = False
+        self._needs_resync = False
+        self._seen_tick = False
+        self._last_step = -1
+        self._ack_pub: Publisher | None = None
+        self._join_timer = None
+        if lockstep:
+            self._ack_pub = node.create_publisher(LockstepAck, c.ACK, qos_for(c.ACK))
+            self._subs.append(node.create_subscription(
+                LockstepTick, c.TICK, self._on_tick, qos_for(c.TICK),
+                callback_group=callback_group))
+        else:
+            self._subs.append(node.create_subscription(
+                Float64, c.TIME, self._on_time, qos_for(c.TIME), callback_group=callback_group))
+
+    # --- wiring ---------------------------------------------------------------------------
+    def subscribe(self, msg_type: Any, topic: str, callback: Callable[[Any], None]) -> Subscription:
+        """Subscribe with the topic's QoS; in lockstep the callback is gated by the ticks."""
+        if self.lockstep:
+            self._gated[topic] = callback
+            self._buffer[topic] = deque()
+            self._received[topic] = 0
+            self._delivered[topic] = 0
+            self._offset[topic] = 0
+
+            def buffered(msg: Any, topic: str = topic) -> None:
+                self._received[topic] += 1
+                if self._joined:
+                    self._buffer[topic].append(msg)
+                    self._try_release()
+                else:
+                    # Not a member (yet): nothing waits on us, so pass straight through.
+                    self._delivered[topic] += 1
+                    callback(msg)
+            sub = self._node.create_subscription(
+                msg_type, topic, buffered, qos_for(topic), callback_group=self._group)
+        else:
+            sub = self._node.create_subscription(
+                msg_type, topic, callback, qos_for(topic), callback_group=self._group)
+        self._subs.append(sub)
+        return sub
+
+    def publish(self, publisher: Publisher, msg: Any) -> None:
+        """Publish and count it (an inactive lifecycle publisher sends nothing, counts nothing)."""
+        if isinstance(publisher, LifecyclePublisher) and not publisher.is_activated:
+            return
+        publisher.publish(msg)
+        topic = publisher.topic_name
+        self._published[topic] = self._published.get(topic, 0) + 1
+
+    def join(self) -> None:
+        """Ask to be waited for, once every gated subscription has matched a publisher."""
+        if not self.lockstep or self._joined or self._join_timer is not None:
+            return
+        self._join_timer = self._node.create_timer(
+            JOIN_POLL_PERIOD_S, self._try_join, callback_group=self._group)
+        self._try_join()
+
+    def close(self) -> None:
+        """Leave the barrier and destroy what this participant created."""
+        if self._joined and self._ack_pub is not None:
+            self._send(LockstepAck.KIND_LEAVE, self._last_step)
+        self._joined = False
+        if self._join_timer is not None:
+            self._node.destroy_timer(self._join_timer)
+            self._join_timer = None
+        for sub in self._subs:
+            self._node.destroy_subscription(sub)
+        self._subs.clear()
+        if self._ack_pub is not None:
+            self._node.destroy_publisher(self._ack_pub)
+            self._ack_pub = None
+
+    # --- holding a step (the lifecycle manager during an algorithm switch) ---------------
+    def hold(self) -> None:
+        """Withhold the ack of the step being reacted to until ``release()``."""
+        self._hold = True
+
+    def release(self) -> None:
+        """Send the withheld ack, if any."""
+        self._hold = False
+        if self._held_step is not None:
+            step, self._held_step = self._held_step, None
+            self._send(LockstepAck.KIND_DONE, step)
+
+    @property
+    def joined(self) -> bool:
+        return self._joined
+
+    def published_count(self, topic: str) -> int:
+        return self._published.get(topic, 0)
+
+    # --- internals ------------------------------------------------------------------------
+    def _try_join(self) -> None:
+        if any(self._node.count_publishers(topic) == 0 for topic in self._gated):
+            return
+        self._node.destroy_timer(self._join_timer)
+        self._join_timer = None
+        self._joined = True
+        # Subscriptions made after the run started missed messages: count from the next tick.
+        self._needs_resync = self._seen_tick
+        self._send(LockstepAck.KIND_JOIN, self._last_step)
+
+    def _on_time(self, msg: Float64) -> None:
+        self._on_step(-1, float(msg.data))
+
+    def _on_tick(self, tick: LockstepTick) -> None:
+        self._seen_tick = True
+        if not self._joined:
+            self._last_step = int(tick.step)
+            return
+        if self._needs_resync:
+            self._needs_resync = False
+            counts = {tc.topic: int(tc.count) for tc in tick.published}
+            for topic in self._gated:
+                self._offset[topic] = counts.get(topic, 0) - self._received[topic]
+                self._deliver(topic, len(self._buffer[topic]))
+        self._pending = tick
+        self._try_release()
+
+    def _try_release(self) -> None:
+        tick = self._pending
+        if tick is None:
+            return
+        counts = {tc.topic: int(tc.count) for tc in tick.published}
+        due: dict[str, int] = {}
+        for topic in self._gated:
+            want = counts.get(topic, 0) - self._offset[topic] - self._delivered[topic]
+            if want > len(self._buffer[topic]):
+                return
+            due[topic] = max(0, want)
+        self._pending = None
+        for topic in sorted(due):
+            self._deliver(topic, due[topic])
+        step = int(tick.step)
+        self._last_step = step
+        self._on_step(step, float(tick.time))
+        if self._hold:
+            self._held_step = step
+        else:
+            self._send(LockstepAck.KIND_DONE, step)
+
+    def _deliver(self, topic: str, n: int) -> None:
+        buf, callback = self._buffer[topic], self._gated[topic]
+        for _ in range(n):
+            self._delivered[topic] += 1
+            callback(buf.popleft())
+
+    def _send(self, kind: int, step: int) -> None:
+        ack = LockstepAck(kind=kind, node=self._node.get_fully_qualified_name(),
+                          step=max(0, step))
+        ack.published = [TopicCount(topic=t, count=n) for t, n in sorted(self._published.items())]
+        if kind == LockstepAck.KIND_JOIN:
+            ack.subscribed = sorted(self._gated)
+        self._ack_pub.publish(ack)

@@ -1,0 +1,1 @@
+"""The APDS lifecycle manager: ordered bring-up, algorithm switches, a heartbeat."""

@@ -1,0 +1,61 @@
+"""QoS per topic, chosen once and used by every publisher and subscriber of that topic.
+
+Three kinds (docs/architecture.md has the table):
+
+* STATE: the latest value is what matters and a late joiner needs it (the package queue, the
+  algorithm, the AGV command, availability): reliable + transient_local, depth 1.
+* EVENT: every message counts exactly once and must not be replayed to a late joiner
+  (pickups, deliveries, selections, new requests, simulator events): reliable + volatile,
+  deep enough that a burst is never dropped.
+* STREAM: periodic samples (sensors, velocities, time, ticks): reliable + volatile, depth 10.
+  Reliable rather than best-effort because lockstep mode counts every message
+  (``apds_ros2.lockstep``); at 10-20 Hz on one host reliability costs nothing measurable.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from apds_ros2 import constants as c
+
+STATE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENT = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+STREAM = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+TOPIC_QOS: dict[str, QoSProfile] = {
+    c.REQUEST: STATE,
+    c.ALGORITHM: STATE,
+    c.CMD: STATE,
+    c.AVAILABLE: STATE,
+    c.DS_STATE: STATE,
+    c.ADD_REQUEST: EVENT,
+    c.PICKUP: EVENT,
+    c.DELIVERED: EVENT,
+    c.SELECTED: EVENT,
+    c.EVENTS: EVENT,
+    c.ACK: EVENT,
+    c.TIME: STREAM,
+    c.CLOCK: STREAM,
+    c.TICK: STREAM,
+    c.X_POSITION: STREAM,
+    c.Y_POSITION: STREAM,
+    c.ANGLE_POSITION: STREAM,
+    c.ANGLE_POSITION_SPEC: STREAM,
+    c.DISPLACEMENT: STREAM,
+    c.X_VELOCITY: STREAM,
+    c.Y_VELOCITY: STREAM,
+    c.ANGULAR_VELOCITY: STREAM,
+    c.AGV_STATE: STREAM,
+}
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """The QoS of a topic; a namespaced course topic (/1/AGVxVelocity) takes its base's."""
+    if topic in TOPIC_QOS:
+        return TOPIC_QOS[topic]
+    base = '/' + topic.rstrip('/').rsplit('/', 1)[-1]
+    return TOPIC_QOS.get(base, STREAM)

@@ -1,0 +1,1 @@
+"""The scheduling service (SS): the FCFS and EDF state machines and their nodes."""

@@ -1,0 +1,1 @@
+"""Track geometry: the closed centreline the AGV follows, and the places on it."""
