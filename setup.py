@@ -16,7 +16,7 @@ setup(
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
         (f'share/{PACKAGE}/launch', glob('launch/*.py')),
     ],
-    package_data={PACKAGE: ['data/*.yaml', 'data/*.json']},
+    package_data={PACKAGE: ['data/*.yaml', 'data/scenarios/*.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='APDS maintainers',
@@ -25,6 +25,14 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            f'agv_node = {PACKAGE}.agv.node:main',
+            f'ss_fcfs_node = {PACKAGE}.scheduler.fcfs_node:main',
+            f'ss_edf_node = {PACKAGE}.scheduler.edf_node:main',
+            f'ds_node = {PACKAGE}.delivery.node:main',
+            f'lifecycle_manager = {PACKAGE}.manager.node:main',
+            f'ecs_sim = {PACKAGE}.ecs.node:main',
+            f'ros_shim_bridge = {PACKAGE}.bridge.node:main',
+            f'apds_bringup = {PACKAGE}.bringup:main',
         ],
     },
 )

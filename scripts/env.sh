@@ -31,6 +31,10 @@ elif [ -z "${APDS_ENV_QUIET:-}" ]; then
 fi
 
 if [ -f "$APDS_ROOT/install/local_setup.bash" ]; then
+  # colcon's scripts read unset variables: relax `set -u` around them, then restore it.
+  case $- in *u*) _apds_nounset=1; set +u ;; *) _apds_nounset= ;; esac
   # shellcheck disable=SC1091
   source "$APDS_ROOT/install/local_setup.bash"
+  [ -n "$_apds_nounset" ] && set -u
+  unset _apds_nounset
 fi

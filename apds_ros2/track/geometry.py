@@ -168,7 +168,8 @@ def _signed_area(points: np.ndarray) -> float:
 
 
 def build_track(name: str, points: Any, width: float, pickup: tuple[float, float],
-                houses: dict[int, tuple[float, float]], start_heading: float = math.pi / 2) -> Track:
+                houses: dict[int, tuple[float, float]],
+                start_heading: float = math.pi / 2) -> Track:
     """A Track from raw data; reorders the centreline counter-clockwise on screen."""
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
