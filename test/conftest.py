@@ -39,6 +39,7 @@ class SpinningExecutor:
         self.executor = SingleThreadedExecutor(context=ctx)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
+        self._nodes: list = []
 
     def _run(self) -> None:
         while not self._stop.is_set() and self.executor.context.ok():
@@ -46,6 +47,7 @@ class SpinningExecutor:
 
     def add(self, *nodes) -> None:
         for node in nodes:
+            self._nodes.append(node)
             self.executor.add_node(node)
 
     def start(self) -> SpinningExecutor:
@@ -56,6 +58,8 @@ class SpinningExecutor:
         self._stop.set()
         self._thread.join(timeout=10)
         self.executor.shutdown(timeout_sec=1)
+        for node in self._nodes:
+            node.destroy_node()
 
 
 @pytest.fixture

@@ -1,0 +1,193 @@
+"""Bring up the whole APDS in one process: AGV, both SS nodes, DS and the lifecycle manager,
+with the ECS simulator or without it (for an external one: the course simulator through the
+bridge, or `./apds sim` in another process). One executor spins every node.
+
+The same nodes run one per process through their console scripts (`ros2 run apds_ros2 ...`
+on a full ROS install) or launch/apds.launch.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from apds_ros2 import constants as c
+
+MODES = ('lockstep', 'realtime')
+EXECUTORS = ('single', 'events')
+
+
+def config_dir() -> Path:
+    """config/ of the source tree when run from it, else the installed share folder."""
+    here = Path(__file__).resolve().parent.parent / 'config'
+    if here.is_dir():
+        return here
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory('apds_ros2')) / 'config'
+
+
+@dataclass
+class RunOptions:
+    """How to run the system; every field is a command-line option of ./apds run."""
+
+    mode: str = 'lockstep'
+    scenario: str = ''                 # '' = Table 1
+    algorithm: str = ''                # '' = the scenario's
+    real_time_factor: float = 2.0
+    results_file: str = ''
+    with_sim: bool = True
+    params_files: list[str] = field(default_factory=list)
+    executor: str = 'single'
+    timeout: float = 600.0             # wall s before giving up on a run
+    agv_overrides: dict[str, Any] = field(default_factory=dict)
+    sim_overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}')
+        if self.algorithm and self.algorithm not in c.ALGORITHMS:
+            raise ValueError(f'algorithm must be one of {c.ALGORITHMS}')
+        if self.executor not in EXECUTORS:
+            raise ValueError(f'executor must be one of {EXECUTORS}')
+
+    def ros_args(self) -> list[str]:
+        files = self.params_files or [str(config_dir() / 'apds.yaml'),
+                                      str(config_dir() / 'ecs_sim.yaml')]
+        args = ['--ros-args']
+        for f in files:
+            if Path(f).is_file():
+                args += ['--params-file', f]
+        return args
+
+
+def _params(values: dict[str, Any]) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class ApdsSystem:
+    """The nodes of one run, in one context, spun by one executor."""
+
+    def __init__(self, options: RunOptions, context: Context | None = None) -> None:
+        from apds_ros2.agv.node import AgvNode
+        from apds_ros2.delivery.node import DeliveryNode
+        from apds_ros2.manager.node import LifecycleManagerNode
+        from apds_ros2.scheduler.edf_node import EdfSchedulerNode
+        from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
+
+        self.options = options
+        self.context = context
+        lockstep = options.mode == 'lockstep'
+        common = {'context': context} if context is not None else {}
+        self.sim = None
+        if options.with_sim:
+            from apds_ros2.ecs.node import EcsSimNode
+            sim_params = {'mode': options.mode, 'real_time_factor': options.real_time_factor,
+                          'scenario_file': options.scenario, 'algorithm': options.algorithm,
+                          'results_file': options.results_file, **options.sim_overrides}
+            self.sim = EcsSimNode(parameter_overrides=_params(sim_params), **common)
+        ls = _params({'lockstep': lockstep})
+        manager_params = {'lockstep': lockstep}
+        if options.algorithm:
+            manager_params['algorithm'] = options.algorithm
+        self.agv = AgvNode(parameter_overrides=ls + _params(options.agv_overrides), **common)
+        self.ss_fcfs = FcfsSchedulerNode(parameter_overrides=ls, **common)
+        self.ss_edf = EdfSchedulerNode(parameter_overrides=ls, **common)
+        self.ds = DeliveryNode(parameter_overrides=ls, **common)
+        self.manager = LifecycleManagerNode(parameter_overrides=_params(manager_params),
+                                            **common)
+        if options.executor == 'events':
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=context)
+        else:
+            self.executor = SingleThreadedExecutor(context=context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    @property
+    def nodes(self) -> list[Node]:
+        apds = [self.agv, self.ss_fcfs, self.ss_edf, self.ds, self.manager]
+        return ([self.sim] if self.sim is not None else []) + apds
+
+    def run(self, progress: Callable[[ApdsSystem], None] | None = None,
+            progress_period: float = 0.5) -> dict | None:
+        """Spin until the simulator ends the run (or forever without one); its results."""
+        deadline = time.monotonic() + self.options.timeout
+        next_report = time.monotonic()
+        while self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if progress is not None and now >= next_report:
+                progress(self)
+                next_report = now + progress_period
+            if self.sim is not None and self.sim.finished:
+                break
+            if now > deadline:
+                raise TimeoutError(f'run did not finish within {self.options.timeout:.0f} s')
+        if progress is not None:
+            progress(self)
+        return self.sim.results() if self.sim is not None else None
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        for node in self.nodes:
+            node.destroy_node()
+
+
+def run_once(options: RunOptions, progress: Callable[[ApdsSystem], None] | None = None,
+             domain_args: Sequence[str] = ()) -> dict | None:
+    """One run in a fresh context; returns the simulator's results."""
+    context = Context()
+    rclpy.init(args=['apds', *options.ros_args(), *domain_args], context=context)
+    system = None
+    try:
+        system = ApdsSystem(options, context)
+        return system.run(progress)
+    finally:
+        if system is not None:
+            system.close()
+        rclpy.shutdown(context=context)
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog='apds_bringup', description=__doc__.split('\n\n')[0])
+    p.add_argument('--mode', choices=MODES, default='lockstep',
+                   help='lockstep: as fast as the graph answers, deterministic; '
+                        'realtime: paced by --rtf')
+    p.add_argument('--rtf', type=float, default=2.0, help='real-time factor (realtime mode)')
+    p.add_argument('--scenario', default='', help='scenario YAML (default: Table 1)')
+    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
+                   help="initial algorithm (default: the scenario's)")
+    p.add_argument('--results', default='', help='write the simulator results JSON here')
+    p.add_argument('--no-sim', action='store_true',
+                   help='APDS nodes only, for an external simulator (bridge or ./apds sim)')
+    p.add_argument('--executor', choices=EXECUTORS, default='single')
+    p.add_argument('--params-file', action='append', default=[],
+                   help='parameter YAML (repeatable; default config/apds.yaml, ecs_sim.yaml)')
+    argv = list(sys.argv if argv is None else argv)
+    return p.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    options = RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
+                         algorithm=args.algorithm, results_file=args.results,
+                         with_sim=not args.no_sim, params_files=args.params_file,
+                         executor=args.executor, timeout=float('inf'))
+    try:
+        results = run_once(options)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return
+    if results is not None and args.results:
+        print(f'results written to {os.path.abspath(args.results)}')

@@ -1,0 +1,76 @@
+"""What every node of the project shares: typed parameter declaration, guarded transitions,
+and the standard ``main()``.
+
+Lifecycle transition callbacks that raise are swallowed by rclpy into ERROR with no word of
+why; ``guarded`` logs the exception and returns FAILURE instead, so the manager sees a failed
+transition and the log says what went wrong.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.node import Node
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
+
+
+def declare(node: Node, name: str, default: Any, description: str, *,
+            low: float | None = None, high: float | None = None,
+            read_only: bool = False) -> Any:
+    """Declare a typed parameter with a descriptor and return its value."""
+    if isinstance(default, (list, tuple)):
+        ptype = ParameterType.PARAMETER_STRING_ARRAY
+        default = list(default)
+    else:
+        ptype = _TYPES[type(default)]
+    desc = ParameterDescriptor(name=name, type=ptype, description=description,
+                               read_only=read_only)
+    if low is not None or high is not None:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(low if low is not None else -1e308),
+            to_value=float(high if high is not None else 1e308))]
+    return node.declare_parameter(name, default, desc).value
+
+
+Transition = Callable[[Any, LifecycleState], TransitionCallbackReturn]
+
+
+def guarded(method: Transition) -> Transition:
+    """Turn an exception in a transition callback into a logged FAILURE."""
+    @functools.wraps(method)
+    def wrapper(self: Any, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return method(self, state)
+        except Exception as exc:
+            self.get_logger().error(f'{method.__name__} failed: {type(exc).__name__}: {exc}')
+            return TransitionCallbackReturn.FAILURE
+    return wrapper
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
+    """The standard main(): init, spin one node, always destroy it, quiet on Ctrl-C."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

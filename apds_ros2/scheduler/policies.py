@@ -1,0 +1,113 @@
+"""Waiting-package orders for the scheduling service: FCFS and EDF, O(log n) per operation.
+
+Both are binary heaps keyed on a total order (ties broken by arrival, then id, so a choice
+never depends on insertion accidents) with lazy deletion for packages withdrawn from the
+ECS queue. ``NaiveScan`` is the O(n) reference the scheduler benchmark compares against.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from apds_ros2 import constants as c
+
+
+@dataclass(frozen=True)
+class Package:
+    """A waiting package as the SS sees it (units as apds_interfaces/PackageRequest)."""
+
+    id: int
+    house_number: int
+    location_x: float
+    location_y: float
+    delivery_time: float
+    deadline: float
+    arrival_time: float
+
+
+Key = Callable[[Package], tuple]
+
+
+def fcfs_key(p: Package) -> tuple:
+    """First come, first served: arrival order."""
+    return (p.arrival_time, p.id)
+
+
+def edf_key(p: Package) -> tuple:
+    """Earliest deadline first (Horn's algorithm); equal deadlines in arrival order."""
+    return (p.deadline, p.arrival_time, p.id)
+
+
+KEYS: dict[str, Key] = {c.FCFS: fcfs_key, c.EDF: edf_key}
+
+
+class HeapOrder:
+    """A priority queue of packages under ``key`` with O(log n) push/pop and lazy removal."""
+
+    def __init__(self, key: Key) -> None:
+        self._key = key
+        self._heap: list[tuple[tuple, int]] = []
+        self._live: dict[int, Package] = {}
+
+    def __len__(self) -> int:
+        return len(self._live)
+
+    def __contains__(self, package_id: int) -> bool:
+        return package_id in self._live
+
+    def ids(self) -> list[int]:
+        """The waiting ids, in no particular order (O(n), no sort)."""
+        return list(self._live)
+
+    def push(self, p: Package) -> None:
+        if p.id in self._live:
+            raise ValueError(f'package {p.id} is already waiting')
+        self._live[p.id] = p
+        heapq.heappush(self._heap, (self._key(p), p.id))
+
+    def remove(self, package_id: int) -> None:
+        """Withdraw a package (lazily: its heap entry is skipped when it surfaces)."""
+        self._live.pop(package_id, None)
+
+    def _settle(self) -> None:
+        heap, live = self._heap, self._live
+        while heap and heap[0][1] not in live:
+            heapq.heappop(heap)
+        if len(heap) > 64 and len(heap) > 2 * len(live):   # too many stale entries: rebuild
+            self._heap = [(self._key(p), p.id) for p in live.values()]
+            heapq.heapify(self._heap)
+
+    def peek(self) -> Package | None:
+        self._settle()
+        return self._live[self._heap[0][1]] if self._heap else None
+
+    def pop(self) -> Package | None:
+        self._settle()
+        if not self._heap:
+            return None
+        _, pid = heapq.heappop(self._heap)
+        return self._live.pop(pid)
+
+    def __iter__(self) -> Iterator[Package]:
+        """The waiting packages in arrival order (for snapshots and displays)."""
+        return iter(sorted(self._live.values(), key=fcfs_key))
+
+
+class NaiveScan(HeapOrder):
+    """The same contract by a linear scan per pop: the O(n) baseline for bench/."""
+
+    def push(self, p: Package) -> None:
+        if p.id in self._live:
+            raise ValueError(f'package {p.id} is already waiting')
+        self._live[p.id] = p
+
+    def peek(self) -> Package | None:
+        return min(self._live.values(), key=self._key) if self._live else None
+
+    def pop(self) -> Package | None:
+        p = self.peek()
+        if p is not None:
+            del self._live[p.id]
+        return p
