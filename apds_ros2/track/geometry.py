@@ -178,6 +178,8 @@ def build_track(name: str, points: Any, width: float, pickup: tuple[float, float
         raise ValueError('centreline has non-finite coordinates')
     if np.allclose(pts[0], pts[-1]):
         pts = pts[:-1]
+        if len(pts) < 3:
+            raise ValueError('centreline must be a list of at least 3 [x, y] points')
     # In the y-down frame a positive shoelace area is clockwise on screen.
     if _signed_area(pts) > 0:
         pts = pts[::-1].copy()
@@ -185,10 +187,14 @@ def build_track(name: str, points: Any, width: float, pickup: tuple[float, float
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     if not (width > 0 and math.isfinite(width)):
         raise ValueError('track width must be a positive number of feet')
+    if not math.isfinite(float(start_heading)):
+        raise ValueError('start heading must be a finite number of radians')
     bare = Track(name=name, points=pts, width=float(width), start_heading=float(start_heading),
                  pickup=None, houses={}, cum=cum)  # type: ignore[arg-type]
 
     def place(label: str, xy: tuple[float, float]) -> Place:
+        if not (math.isfinite(float(xy[0])) and math.isfinite(float(xy[1]))):
+            raise ValueError(f'{label} has non-finite coordinates')
         p = bare.project(float(xy[0]), float(xy[1]))
         return Place(name=label, x=float(xy[0]), y=float(xy[1]), s=p.s, stop_x=p.x, stop_y=p.y)
 
@@ -213,7 +219,7 @@ def load_track(path: str | Path) -> Track:
             houses={int(k): (float(v['x']), float(v['y'])) for k, v in data['houses'].items()},
             start_heading=float(pickup.get('heading', math.pi / 2)),
         )
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f'{path}: missing or malformed field: {exc}') from exc
 
 
