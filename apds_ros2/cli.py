@@ -1,0 +1,167 @@
+"""./apds subcommands (the one door; README lists them). Run with the workspace sourced."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from apds_ros2 import constants as c
+
+COMMANDS: dict[str, tuple[str, Callable[[Sequence[str]], int]]] = {}
+
+
+def command(name: str, summary: str) -> Callable:
+    def register(fn: Callable[[Sequence[str]], int]) -> Callable[[Sequence[str]], int]:
+        COMMANDS[name] = (summary, fn)
+        return fn
+    return register
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def _progress_line(label: str) -> Callable:
+    """A one-line progress display: sim time, deliveries, AGV and DS state."""
+    interactive = sys.stdout.isatty()
+    last = {'text': ''}
+
+    def show(system) -> None:
+        world = system.sim.world if system.sim is not None else None
+        if world is None:
+            return
+        r = world.results()
+        text = (f'[{label}] t={world.time:7.1f} s  delivered {r["delivered"]}/{r["requested"]}'
+                f'  AGV {system.agv._state.mode.value:<11} DS {system.ds._state.phase.value}')
+        if text == last['text']:
+            return
+        last['text'] = text
+        if interactive:
+            print('\r' + text.ljust(100), end='', flush=True)
+        else:
+            print(text, flush=True)
+    return show
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--scenario', default='',
+                   help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
+                   help='lockstep (default): deterministic, as fast as the graph answers; '
+                        'realtime: paced at --rtf times real time, to watch')
+    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+                   help='real-time factor in realtime mode (course: 2.0)')
+    p.add_argument('--executor', choices=('single', 'events'), default='single',
+                   help="rclpy executor spinning the nodes: 'single' or 'events' "
+                        '(rclpy.experimental.EventsExecutor)')
+    p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
+                   help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
+                        "('state', default) or since the run started ('run')")
+    p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
+
+
+def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''):
+    from apds_ros2.bringup import RunOptions
+    return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
+                      algorithm=algorithm, results_file=results_file, executor=args.executor,
+                      agv_overrides={'turn_clock': args.turn_clock},
+                      sim_overrides={'seed': args.seed})
+
+
+@command('demo', 'the main job: Table 1 under FCFS, then EDF, with the report')
+def demo(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog='./apds demo', description=(
+        'Run the whole system (ECS simulator + APDS nodes) on a scenario under each '
+        'algorithm in turn, print Table 1 with both drop-off columns, max lateness and '
+        'makespan, and write a report folder.'))
+    add_run_options(p)
+    p.add_argument('--algorithms', default='FCFS,EDF',
+                   help='comma-separated algorithms to run, in order (default FCFS,EDF)')
+    p.add_argument('--out', default='out/demo', help='report folder (default out/demo)')
+    p.add_argument('--no-plots', action='store_true', help='skip the pictures')
+    args = p.parse_args(argv)
+    algorithms = [a.strip().upper() for a in args.algorithms.split(',') if a.strip()]
+    for a in algorithms:
+        if a not in c.ALGORITHMS:
+            p.error(f'unknown algorithm {a!r}; use {", ".join(c.ALGORITHMS)}')
+    from apds_ros2.bringup import run_once
+    from apds_ros2.report import table
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    by_alg: dict[str, dict] = {}
+    started = time.monotonic()
+    for alg in algorithms:
+        t0 = time.monotonic()
+        results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
+                           progress=_progress_line(alg))
+        if sys.stdout.isatty():
+            print()
+        wall = time.monotonic() - t0
+        results['wall_time'] = wall
+        by_alg[alg] = results
+        _say(f'[{alg}] {results["delivered"]}/{results["requested"]} delivered, '
+             f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
+             f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
+        if not results['complete']:
+            _say(f'[{alg}] the run did not complete: {results.get("end")}')
+    from apds_ros2.report.build import write_report
+    write_report(out, by_alg, plots=not args.no_plots)
+    _say('')
+    _say(table.text(by_alg, algorithms))
+    _say(f'report: {out}/ (results.json, table.md, table.csv'
+         + ('' if args.no_plots else ', plots') + f'); {time.monotonic() - started:.1f} s wall')
+    return 0 if all(r['complete'] for r in by_alg.values()) else 1
+
+
+@command('run', 'one run of the whole system (or the APDS alone with --no-sim)')
+def run(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog='./apds run', description=(
+        'Bring up the APDS nodes in one process, with the ECS simulator unless --no-sim.'))
+    add_run_options(p)
+    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
+                   help="initial algorithm (default: the scenario's)")
+    p.add_argument('--results', default='', help='write the simulator results JSON here')
+    p.add_argument('--no-sim', action='store_true',
+                   help='APDS only: drive an external simulator (./apds sim, or the bridge)')
+    args = p.parse_args(argv)
+    from apds_ros2.bringup import run_once
+    options = run_options(args, args.algorithm, args.results)
+    options.with_sim = not args.no_sim
+    options.timeout = float('inf')
+    try:
+        results = run_once(options, progress=None if args.no_sim else _progress_line('run'))
+    except KeyboardInterrupt:
+        return 130
+    if results is not None:
+        print()
+        _say(json.dumps({k: results[k] for k in ('requested', 'delivered', 'max_lateness',
+                                                  'makespan', 'latest_drop_off', 'complete')}))
+    return 0
+
+
+@command('help', 'this list')
+def help_(argv: Sequence[str]) -> int:
+    _say('usage: ./apds <command> [options]   (./apds <command> --help for its options)\n')
+    _say('  setup      bootstrap the workspace only (venv, ROS 2 Jazzy wheels, colcon build)')
+    _say('  test       the whole test suite (pytest; extra arguments go to pytest)')
+    for name, (summary, _) in COMMANDS.items():
+        _say(f'  {name:<10} {summary}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    name = argv[0] if argv else 'help'
+    if name not in COMMANDS:
+        print(f'./apds: unknown command {name!r}\n', file=sys.stderr)
+        help_([])
+        return 2
+    return COMMANDS[name][1](argv[1:])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Reports of runs: Table 1 with both drop-off columns, plots, the composition diagram."""

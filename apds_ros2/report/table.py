@@ -1,0 +1,95 @@
+"""Table 1 with both drop-off columns, from the simulator's results of one run per algorithm.
+
+Rows are keyed by arrival order (the spec's Table 1 order); every number comes from the
+simulator's own records (apds_ros2/ecs/world.py), nothing is recomputed from a model.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+Results = Mapping[str, Any]
+
+
+def rows(by_algorithm: Mapping[str, Results]) -> list[dict[str, Any]]:
+    """One row per package: the request and, per algorithm, drop-off and lateness."""
+    out: dict[int, dict[str, Any]] = {}
+    for algorithm, results in by_algorithm.items():
+        ordered = sorted(results['packages'], key=lambda p: (p['arrival'], p['id']))
+        for index, p in enumerate(ordered):
+            row = out.setdefault(index, {
+                'arrival': p['arrival'], 'delivery_time': p['delivery_time'],
+                'house': p['house'], 'deadline': p['deadline']})
+            row[f'{algorithm}_id'] = p['id']
+            row[f'{algorithm}_picked_up'] = p['picked_up']
+            row[f'{algorithm}_dropped_off'] = p['dropped_off']
+            row[f'{algorithm}_lateness'] = p['lateness']
+    return [out[k] for k in sorted(out)]
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return '-'
+    if isinstance(value, float):
+        return f'{value:.1f}'
+    return str(value)
+
+
+def summary(by_algorithm: Mapping[str, Results]) -> list[tuple[str, Any, Any, Any]]:
+    """(algorithm, max lateness, makespan, latest drop-off) per algorithm."""
+    return [(alg, r['max_lateness'], r['makespan'], r['latest_drop_off'])
+            for alg, r in by_algorithm.items()]
+
+
+def markdown(by_algorithm: Mapping[str, Results]) -> str:
+    algs = list(by_algorithm)
+    head = ['Arrival (s)', 'Delivery time (s)', 'House', 'Deadline (s)']
+    for alg in algs:
+        head += [f'Dropped off, {alg} (s)', f'Lateness, {alg} (s)']
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    for row in rows(by_algorithm):
+        cells = [row['arrival'], row['delivery_time'], row['house'], row['deadline']]
+        for alg in algs:
+            cells += [row.get(f'{alg}_dropped_off'), row.get(f'{alg}_lateness')]
+        lines.append('| ' + ' | '.join(_fmt(v) for v in cells) + ' |')
+    lines += ['', '| Algorithm | Max lateness (s) | Makespan (s) | Latest drop-off (s) |',
+              '|---|---|---|---|']
+    for alg, lateness, makespan, latest in summary(by_algorithm):
+        lines.append(f'| {alg} | {_fmt(lateness)} | {_fmt(makespan)} | {_fmt(latest)} |')
+    return '\n'.join(lines) + '\n'
+
+
+def csv_text(by_algorithm: Mapping[str, Results]) -> str:
+    table = rows(by_algorithm)
+    fields: list[str] = []
+    for row in table:
+        fields += [k for k in row if k not in fields]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator='\n')
+    writer.writeheader()
+    writer.writerows(table)
+    return buf.getvalue()
+
+
+def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None = None) -> str:
+    """A fixed-width table for the terminal."""
+    algs = list(algorithms or by_algorithm)
+    head = f"{'arrival':>7} {'deliv':>5} {'house':>5} {'deadline':>8}"
+    for alg in algs:
+        head += f" {alg + ' drop':>10} {alg + ' late':>10}"
+    lines = [head, '-' * len(head)]
+    for row in rows(by_algorithm):
+        line = (f"{_fmt(row['arrival']):>7} {_fmt(row['delivery_time']):>5} "
+                f"{row['house']:>5} {_fmt(row['deadline']):>8}")
+        for alg in algs:
+            line += (f" {_fmt(row.get(f'{alg}_dropped_off')):>10}"
+                     f" {_fmt(row.get(f'{alg}_lateness')):>10}")
+        lines.append(line)
+    lines.append('')
+    for alg, lateness, makespan, latest in summary(by_algorithm):
+        lines.append(f'{alg:>5}: max lateness {_fmt(lateness)} s, makespan {_fmt(makespan)} s '
+                     f'(latest drop-off {_fmt(latest)} s)')
+    return '\n'.join(lines) + '\n'
