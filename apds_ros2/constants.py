@@ -29,6 +29,8 @@ AVAILABLE: Final = '/apds/available'        # Availability, DS -> SS
 CMD: Final = '/apds/cmd'                    # AgvCommand, DS -> AGV
 AGV_STATE: Final = '/apds/agv/state'        # AgvState, AGV -> watchers
 DS_STATE: Final = '/apds/ds/state'          # DeliveryStatus, DS -> watchers
+SS_READY: Final = '/apds/ss/ready'          # LockstepAck, SS -> manager: done with the step
+                                            # in which /algorithm changed (lockstep switch)
 
 # --- Simulator additions ------------------------------------------------------------------
 CLOCK: Final = '/clock'                     # rosgraph_msgs/Clock, ECS -> use_sim_time nodes
@@ -36,6 +38,9 @@ EVENTS: Final = '/ecs/events'               # SimEvent, ECS -> anyone
 TICK: Final = '/ecs/tick'                   # LockstepTick, ECS -> lockstep participants
 ACK: Final = '/ecs/ack'                     # LockstepAck, participants -> ECS
 SUBMIT_REQUEST: Final = '/ecs/submit_request'  # SubmitRequest service, anyone -> ECS
+ADD_RANDOM: Final = '/ecs/add_random'          # std_srvs/Trigger: the Add to Q button
+SET_EDF: Final = '/ecs/set_edf'                # std_srvs/Trigger: the Set EDF button
+SET_FCFS: Final = '/ecs/set_fcfs'              # std_srvs/Trigger: the Set FIFO button
 
 # --- Algorithms ---------------------------------------------------------------------------
 FCFS: Final = 'FCFS'

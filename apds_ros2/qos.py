@@ -38,6 +38,7 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     c.SELECTED: EVENT,
     c.EVENTS: EVENT,
     c.ACK: EVENT,
+    c.SS_READY: EVENT,
     c.TIME: STREAM,
     c.CLOCK: STREAM,
     c.TICK: STREAM,

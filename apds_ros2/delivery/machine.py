@@ -117,17 +117,21 @@ def react(state: DsState, inp: DsInputs, track: Track,
     else:
         still_since = None
     s = replace(state, last_pose=pose, last_t=inp.t, still_since=still_since)
+    problem = None
     if inp.selection is not None:
         if s.phase is Phase.AT_STATION and s.package is None and s.waiting is None:
             s = replace(s, waiting=inp.selection)
+        elif s.waiting is None:
+            s = replace(s, waiting=inp.selection)
+            problem = (f'selection {inp.selection.id} arrived during a delivery; '
+                       'kept for after it')
         else:
-            held = s.waiting.id if s.waiting else s.package.id if s.package else NO_PACKAGE
-            problem = (f'selection {inp.selection.id} arrived while busy with {held}; '
-                       'kept for after the current delivery')
-            if s.waiting is None:
-                return replace(s, waiting=inp.selection), DsOutputs(problem=problem)
-            return s, DsOutputs(problem=f'selection {inp.selection.id} dropped: one is queued')
-    return _PHASES[s.phase](s, inp, track, params)
+            problem = (f'selection {inp.selection.id} dropped: selection '
+                       f'{s.waiting.id} is already waiting')
+    s, out = _PHASES[s.phase](s, inp, track, params)
+    if problem is not None:
+        out = replace(out, problem=f'{out.problem}; {problem}' if out.problem else problem)
+    return s, out
 
 
 def _same(a: tuple[float, float, float], b: tuple[float, float, float], tol: float) -> bool:

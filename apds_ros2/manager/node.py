@@ -102,7 +102,8 @@ class LifecycleManagerNode(Node):
         self._gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
         self._gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
         if self._lockstep:
-            self.create_subscription(LockstepAck, c.ACK, self._on_ack, qos_for(c.ACK))
+            self.create_subscription(LockstepAck, c.SS_READY, self._on_ss_ready,
+                                     qos_for(c.SS_READY))
         self.create_service(ManageNodes, c.MANAGE_NODES, self._manage)
         self.create_service(Trigger, c.IS_ACTIVE, self._is_active)
         if self._heartbeat > 0:
@@ -112,12 +113,19 @@ class LifecycleManagerNode(Node):
 
     # --- bring-up and teardown --------------------------------------------------------------
     def _autostart_once(self) -> None:
+        # An executor may have queued several expiries of the timer before it is destroyed.
+        if self._start_timer is None:
+            return
         self.destroy_timer(self._start_timer)
+        self._start_timer = None
         self.executor.create_task(self.startup())
 
     async def startup(self) -> bool:
         """Configure every node in order, then activate all but the idle SS."""
         log = self.get_logger()
+        if self.busy:
+            log.error('startup refused: another bring-up or switch is under way')
+            return False
         self.busy = True
         try:
             for name in self._names:
@@ -185,9 +193,8 @@ class LifecycleManagerNode(Node):
         if not self._lockstep:
             self._on_step(-1, 0.0)   # in real time there is no step to wait for
 
-    def _on_ack(self, ack: LockstepAck) -> None:
-        if ack.kind == LockstepAck.KIND_DONE:
-            self._acked[ack.node] = int(ack.step)
+    def _on_ss_ready(self, ack: LockstepAck) -> None:
+        self._acked[ack.node] = max(int(ack.step), self._acked.get(ack.node, -1))
 
     def _on_step(self, step: int, t: float) -> None:
         wanted = self._wanted

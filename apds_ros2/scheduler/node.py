@@ -12,8 +12,11 @@ import math
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
+from std_msgs.msg import String
+
 from apds_interfaces.msg import (
     Availability,
+    LockstepAck,
     PackageQueue,
     PackageRequest,
     SchedulerState,
@@ -79,6 +82,8 @@ class SchedulerNode(LifecycleNode):
         self._available: bool | None = None
         self._gate: LockstepParticipant | None = None
         self._pub = None
+        self._ready_pub = None
+        self._algorithm_seen = False
         self._snapshot_srvs = []
         self._bad_ids: set[int] = set()
 
@@ -87,6 +92,7 @@ class SchedulerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._machine = SchedulerMachine(self.ALGORITHM)
         self._pub = self.create_lifecycle_publisher(Selection, c.SELECTED, qos_for(c.SELECTED))
+        self._ready_pub = self.create_publisher(LockstepAck, c.SS_READY, qos_for(c.SS_READY))
         self._snapshot_srvs = [
             self.create_service(GetSchedulerState, c.SS_GET_STATE, self._get_state),
             self.create_service(SetSchedulerState, c.SS_SET_STATE, self._set_state),
@@ -94,6 +100,10 @@ class SchedulerNode(LifecycleNode):
         gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
         gate.subscribe(PackageQueue, c.REQUEST, self._on_queue)
         gate.subscribe(Availability, c.AVAILABLE, self._on_available)
+        if self._lockstep:
+            # The manager switches SS nodes between steps: it waits for our word that we are
+            # done with the step in which /algorithm changed.
+            gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
         gate.join()
         self._gate = gate
         self.get_logger().info(f'configured: {self.ALGORITHM} scheduling service')
@@ -127,9 +137,10 @@ class SchedulerNode(LifecycleNode):
         for srv in self._snapshot_srvs:
             self.destroy_service(srv)
         self._snapshot_srvs = []
-        if self._pub is not None:
-            self.destroy_publisher(self._pub)
-            self._pub = None
+        for pub in (self._pub, self._ready_pub):
+            if pub is not None:
+                self.destroy_publisher(pub)
+        self._pub = self._ready_pub = None
 
     @property
     def active(self) -> bool:
@@ -174,7 +185,19 @@ class SchedulerNode(LifecycleNode):
         if self.active:
             self._available = bool(msg.available)
 
+    def _on_algorithm(self, msg: String) -> None:
+        self._algorithm_seen = True
+
     def _on_step(self, step: int, t: float) -> None:
+        if self._algorithm_seen:
+            self._algorithm_seen = False
+            self._react(t)
+            self._ready_pub.publish(LockstepAck(
+                kind=LockstepAck.KIND_DONE, node=self.get_fully_qualified_name(), step=step))
+            return
+        self._react(t)
+
+    def _react(self, t: float) -> None:
         if not self.active:
             return
         if self._queue is None and self._available is None and not (

@@ -48,8 +48,10 @@ class HeapOrder:
 
     def __init__(self, key: Key) -> None:
         self._key = key
-        self._heap: list[tuple[tuple, int]] = []
+        self._heap: list[tuple[tuple, int, int]] = []    # (key, generation, id)
         self._live: dict[int, Package] = {}
+        self._gen: dict[int, int] = {}                   # id -> generation of its live entry
+        self._next_gen = 0
 
     def __len__(self) -> int:
         return len(self._live)
@@ -65,29 +67,34 @@ class HeapOrder:
         if p.id in self._live:
             raise ValueError(f'package {p.id} is already waiting')
         self._live[p.id] = p
-        heapq.heappush(self._heap, (self._key(p), p.id))
+        self._next_gen += 1
+        self._gen[p.id] = self._next_gen
+        heapq.heappush(self._heap, (self._key(p), self._next_gen, p.id))
 
     def remove(self, package_id: int) -> None:
         """Withdraw a package (lazily: its heap entry is skipped when it surfaces)."""
         self._live.pop(package_id, None)
+        self._gen.pop(package_id, None)
 
     def _settle(self) -> None:
-        heap, live = self._heap, self._live
-        while heap and heap[0][1] not in live:
+        """Drop stale heap tops: removed ids, and entries of an id pushed again since."""
+        heap, gen = self._heap, self._gen
+        while heap and gen.get(heap[0][2]) != heap[0][1]:
             heapq.heappop(heap)
-        if len(heap) > 64 and len(heap) > 2 * len(live):   # too many stale entries: rebuild
-            self._heap = [(self._key(p), p.id) for p in live.values()]
+        if len(heap) > 64 and len(heap) > 2 * len(self._live):   # mostly stale: rebuild
+            self._heap = [(self._key(p), gen[p.id], p.id) for p in self._live.values()]
             heapq.heapify(self._heap)
 
     def peek(self) -> Package | None:
         self._settle()
-        return self._live[self._heap[0][1]] if self._heap else None
+        return self._live[self._heap[0][2]] if self._heap else None
 
     def pop(self) -> Package | None:
         self._settle()
         if not self._heap:
             return None
-        _, pid = heapq.heappop(self._heap)
+        _, _, pid = heapq.heappop(self._heap)
+        del self._gen[pid]
         return self._live.pop(pid)
 
     def __iter__(self) -> Iterator[Package]:
@@ -109,5 +116,5 @@ class NaiveScan(HeapOrder):
     def pop(self) -> Package | None:
         p = self.peek()
         if p is not None:
-            del self._live[p.id]
+            self.remove(p.id)
         return p
