@@ -49,7 +49,7 @@ class RunOptions:
     results_file: str = ''
     with_sim: bool = True
     params_files: list[str] = field(default_factory=list)
-    executor: str = 'single'
+    executor: str = 'events'
     timeout: float = 600.0             # wall s before giving up on a run
     agv_overrides: dict[str, Any] = field(default_factory=dict)
     sim_overrides: dict[str, Any] = field(default_factory=dict)
@@ -172,7 +172,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument('--results', default='', help='write the simulator results JSON here')
     p.add_argument('--no-sim', action='store_true',
                    help='APDS nodes only, for an external simulator (bridge or ./apds sim)')
-    p.add_argument('--executor', choices=EXECUTORS, default='single')
+    p.add_argument('--executor', choices=EXECUTORS, default='events')
     p.add_argument('--params-file', action='append', default=[],
                    help='parameter YAML (repeatable; default config/apds.yaml, ecs_sim.yaml)')
     argv = list(sys.argv if argv is None else argv)

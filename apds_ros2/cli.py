@@ -8,8 +8,15 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
+
+if TYPE_CHECKING:
+    from apds_ros2.bringup import ApdsSystem, RunOptions
+
+if TYPE_CHECKING:
+    from apds_ros2.bringup import ApdsSystem, RunOptions
 
 COMMANDS: dict[str, tuple[str, Callable[[Sequence[str]], int]]] = {}
 
@@ -30,7 +37,7 @@ def _progress_line(label: str) -> Callable:
     interactive = sys.stdout.isatty()
     last = {'text': ''}
 
-    def show(system) -> None:
+    def show(system: ApdsSystem) -> None:
         world = system.sim.world if system.sim is not None else None
         if world is None:
             return
@@ -55,16 +62,16 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                         'realtime: paced at --rtf times real time, to watch')
     p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
                    help='real-time factor in realtime mode (course: 2.0)')
-    p.add_argument('--executor', choices=('single', 'events'), default='single',
-                   help="rclpy executor spinning the nodes: 'single' or 'events' "
-                        '(rclpy.experimental.EventsExecutor)')
+    p.add_argument('--executor', choices=('single', 'events'), default='events',
+                   help="rclpy executor spinning the nodes: 'events' (default: "
+                        "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
     p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
                    help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
                         "('state', default) or since the run started ('run')")
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
 
 
-def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''):
+def run_options(args: argparse.Namespace, algorithm: str, results_file: str = '') -> RunOptions:
     from apds_ros2.bringup import RunOptions
     return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                       algorithm=algorithm, results_file=results_file, executor=args.executor,

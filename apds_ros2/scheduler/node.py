@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-
 from std_msgs.msg import String
 
 from apds_interfaces.msg import (

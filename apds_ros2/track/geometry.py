@@ -7,6 +7,7 @@ centreline into that order. The simulator uses it for e(t), the DS for the short
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,40 +65,82 @@ class Track:
         return self.width / 2.0
 
     # --- queries ---------------------------------------------------------------------------
-    def project(self, x: float, y: float, hint: int | None = None, window: int = 40) -> Projection:
-        """Nearest centreline point; with ``hint`` searches near that segment first."""
-        n = len(self.points)
-        if hint is not None and n > 2 * window + 1:
-            idx = (np.arange(hint - window, hint + window + 1) % n)
-            best = self._nearest(x, y, idx)
-            # Accept the local answer unless it sits on the window's edge.
-            if abs(((best[0] - hint + n // 2) % n) - n // 2) < window:
-                return self._projection(x, y, *best)
-        return self._projection(x, y, *self._nearest(x, y, np.arange(n)))
+    @functools.cached_property
+    def _segments(self) -> tuple[list[float], ...]:
+        """Per segment, as plain floats for the local walk: ax, ay, dx, dy, |d|^2, |d|."""
+        a = self.points
+        d = np.roll(a, -1, axis=0) - a
+        len2 = np.einsum('ij,ij->i', d, d)
+        return (a[:, 0].tolist(), a[:, 1].tolist(), d[:, 0].tolist(), d[:, 1].tolist(),
+                len2.tolist(), np.sqrt(len2).tolist())
 
-    def _nearest(self, x: float, y: float, idx: np.ndarray) -> tuple[int, float]:
-        a = self.points[idx]
-        b = self.points[(idx + 1) % len(self.points)]
-        ab = b - a
+    @functools.cached_property
+    def _trust2(self) -> float:
+        """Squared distance within which a local minimum found from a hint is trusted."""
+        return (4.0 * self.width) ** 2
+
+    def project(self, x: float, y: float, hint: int | None = None) -> Projection:
+        """Nearest centreline point. With ``hint`` (the segment of a recent projection) it
+        walks from there to the nearest local minimum, O(distance moved); without one, or if
+        that minimum is farther than four track widths, it searches every segment."""
+        if hint is not None:
+            seg, t, d2 = self._walk(x, y, hint % len(self.points))
+            if d2 <= self._trust2:
+                return self._projection(x, y, seg, t)
+        return self._projection(x, y, *self._nearest(x, y))
+
+    def _on_segment(self, x: float, y: float, i: int) -> tuple[float, float]:
+        ax, ay, dx, dy, len2, _ = self._segments
+        px, py = x - ax[i], y - ay[i]
+        t = 0.0 if len2[i] == 0 else min(1.0, max(0.0, (px * dx[i] + py * dy[i]) / len2[i]))
+        ex, ey = px - t * dx[i], py - t * dy[i]
+        return t, ex * ex + ey * ey
+
+    def _walk(self, x: float, y: float, seg: int) -> tuple[int, float, float]:
+        n = len(self.points)
+        t, d2 = self._on_segment(x, y, seg)
+        for step in (1, -1):
+            moved = False
+            for _ in range(n):
+                nxt = (seg + step) % n
+                nt, nd2 = self._on_segment(x, y, nxt)
+                if nd2 >= d2:
+                    break
+                seg, t, d2, moved = nxt, nt, nd2, True
+            if moved:
+                break
+        return seg, t, d2
+
+    def _nearest(self, x: float, y: float) -> tuple[int, float]:
+        a = self.points
+        ab = np.roll(a, -1, axis=0) - a
         ap = np.array([x, y]) - a
         denom = np.einsum('ij,ij->i', ab, ab)
         t = np.clip(np.einsum('ij,ij->i', ap, ab) / np.where(denom == 0, 1, denom), 0.0, 1.0)
         closest = a + ab * t[:, None]
         d2 = np.einsum('ij,ij->i', closest - [x, y], closest - [x, y])
         k = int(np.argmin(d2))
-        return int(idx[k]), float(t[k])
+        return k, float(t[k])
 
     def _projection(self, x: float, y: float, seg: int, t: float) -> Projection:
-        n = len(self.points)
-        a, b = self.points[seg], self.points[(seg + 1) % n]
-        px, py = a + (b - a) * t
-        seg_len = float(self.cum[seg + 1] - self.cum[seg])
-        tx, ty = ((b - a) / seg_len) if seg_len > 0 else (1.0, 0.0)
+        ax, ay, dx, dy, _, seg_len = self._segments
+        px, py = ax[seg] + dx[seg] * t, ay[seg] + dy[seg] * t
+        length = seg_len[seg]
+        tx, ty = (dx[seg] / length, dy[seg] / length) if length > 0 else (1.0, 0.0)
         # Left of +s in the y-down frame is the tangent turned by -pi/2: (ty, -tx).
         offset = (x - px) * ty + (y - py) * (-tx)
-        s = (float(self.cum[seg]) + t * seg_len) % self.length
-        return Projection(s=s, x=float(px), y=float(py), offset=float(offset),
-                          tangent=(float(tx), float(ty)), segment=seg)
+        s = (float(self.cum[seg]) + t * length) % self.length
+        return Projection(s=s, x=px, y=py, offset=offset, tangent=(tx, ty), segment=seg)
+
+    def locate(self, x: float, y: float, theta: float,
+               hint: int | None = None) -> tuple[float, Projection]:
+        """e(t) (see ``displacement``) and the projection it came from, in one search."""
+        p = self.project(x, y, hint)
+        dx, dy = p.x - x, p.y - y
+        side = dx * -math.sin(theta) + dy * math.cos(theta)
+        if side == 0.0:
+            return 0.0, p
+        return math.copysign(math.hypot(dx, dy), side), p
 
     def displacement(self, x: float, y: float, theta: float, hint: int | None = None) -> float:
         """e(t): sideways distance from the AGV centre to the centreline, ft.
@@ -105,13 +148,7 @@ class Track:
         Positive when the track lies to the AGV's right (Fig. 3), in either travel direction:
         the AGV's right in the y-down frame is (-sin theta, cos theta).
         """
-        p = self.project(x, y, hint)
-        dx, dy = p.x - x, p.y - y
-        dist = math.hypot(dx, dy)
-        side = dx * -math.sin(theta) + dy * math.cos(theta)
-        if side == 0.0:
-            return 0.0
-        return math.copysign(dist, side)
+        return self.locate(x, y, theta, hint)[0]
 
     def point_at(self, s: float) -> tuple[float, float]:
         """The centreline point at arc length s (wrapped)."""
