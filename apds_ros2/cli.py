@@ -150,6 +150,27 @@ def run(argv: Sequence[str]) -> int:
     return 0
 
 
+def _delegate(module: str, prog: str) -> Callable[[Sequence[str]], int]:
+    def run_module(argv: Sequence[str]) -> int:
+        import importlib
+        return int(importlib.import_module(module).main(list(argv), prog=prog) or 0)
+    return run_module
+
+
+for _name, _summary, _module in (
+        ('experiment', 'FCFS vs EDF vs the optimum over many seeded random workloads',
+         'apds_ros2.report.experiment'),
+        ('epsilon', 'why two thresholds: the AGV with eps1 = eps2 against the spec\'s 7/10 ft',
+         'apds_ros2.report.epsilon'),
+        ('sim', 'the ECS simulator alone, with its ros_shim HTTP endpoint and web page',
+         'apds_ros2.shim.sim_cli'),
+        ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
+         'apds_ros2.bridge.cli'),
+        ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
+         'apds_ros2.bench_cli')):
+    COMMANDS[_name] = (_summary, _delegate(_module, f'./apds {_name}'))
+
+
 @command('help', 'this list')
 def help_(argv: Sequence[str]) -> int:
     _say('usage: ./apds <command> [options]   (./apds <command> --help for its options)\n')
