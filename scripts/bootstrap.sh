@@ -62,6 +62,10 @@ else
         -e "s#/opt/python/cp311-cp311/include/python3.11#${PYINC}#g" "$f"
       n=$((n + 1))
     done < <(grep -rlZ --include='*.cmake' "/opt/python/cp311-cp311" "$VENV/share" 2>/dev/null || true)
+    # colcon warns about an underlay prefix without local_setup.* files: give it empty ones.
+    for ext in sh bash; do
+      [ -f "$VENV/local_setup.$ext" ] || echo "# empty: the venv is a ROS underlay with nothing to source" > "$VENV/local_setup.$ext"
+    done
     touch "$STAMPS/cmake"
     say "2/3 cmake: pointed $n CMake export files at $PYINC"
   fi
