@@ -19,7 +19,6 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SchedulerState.msg"
   "msg/Selection.msg"
   "msg/SimEvent.msg"
-  "msg/TopicCount.msg"
   "srv/GetSchedulerState.srv"
   "srv/ManageNodes.srv"
   "srv/SetSchedulerState.srv"

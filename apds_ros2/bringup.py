@@ -122,19 +122,33 @@ class ApdsSystem:
 
     def run(self, progress: Callable[[ApdsSystem], None] | None = None,
             progress_period: float = 0.5) -> dict | None:
-        """Spin until the simulator ends the run (or forever without one); its results."""
+        """Spin until the simulator ends the run (or forever without one); its results.
+
+        The executor spins uninterrupted (``spin_until_future_complete``); a wall timer
+        reports progress and notices the end, so no Python runs between callbacks.
+        """
+        from rclpy.task import Future
+        done = Future()
         deadline = time.monotonic() + self.options.timeout
-        next_report = time.monotonic()
-        while self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            if progress is not None and now >= next_report:
+        host = self.sim if self.sim is not None else self.manager
+
+        def check() -> None:
+            if progress is not None:
                 progress(self)
-                next_report = now + progress_period
-            if self.sim is not None and self.sim.finished:
-                break
-            if now > deadline:
-                raise TimeoutError(f'run did not finish within {self.options.timeout:.0f} s')
+            if self.sim is not None and self.sim.finished and not done.done():
+                done.set_result(True)
+            if time.monotonic() > deadline and not done.done():
+                done.set_result(False)
+        timer = host.create_timer(progress_period, check)
+        try:
+            while not done.done() and self.executor.context.ok():
+                self.executor.spin_until_future_complete(done, timeout_sec=1.0)
+                if self.sim is not None and self.sim.finished and not done.done():
+                    done.set_result(True)
+        finally:
+            host.destroy_timer(timer)
+        if done.done() and done.result() is False:
+            raise TimeoutError(f'run did not finish within {self.options.timeout:.0f} s')
         if progress is not None:
             progress(self)
         return self.sim.results() if self.sim is not None else None

@@ -1,5 +1,5 @@
 # The AGV state machine's current state and outputs, for watchers (progress, plots, tests).
-# Published by the AGV node on /apds/agv/state after every reaction.
+# Published by the AGV node on /apds/agv/state whenever the machine changes state.
 
 string STATE_STOP = "stop"
 string STATE_STRAIGHT = "straight"

@@ -9,5 +9,6 @@ uint8 KIND_LEAVE = 2     # stop waiting for me
 uint8 kind
 string node                # fully qualified node name
 uint64 step
-TopicCount[] published     # my cumulative counts per topic I publish
+string[] topics            # the topics I publish on
+uint64[] counts            # my cumulative messages on topics[i]
 string[] subscribed        # with KIND_JOIN: the gated topics I consume (for the start-up match check)

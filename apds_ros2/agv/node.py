@@ -125,15 +125,17 @@ class AgvNode(LifecycleNode):
         event, self._event = self._event, None
         inp = m.AgvInputs(t=t, start=event == 'start', stop=event == 'stop',
                           turn_around=event == 'turn_around', **self._sense)
+        before = self._state.mode
         self._state, out = m.react(self._state, inp, self._params)
         gate = self._gate
         gate.publish(self._pubs[c.X_VELOCITY], Float64(data=out.x_velocity))
         gate.publish(self._pubs[c.Y_VELOCITY], Float64(data=out.y_velocity))
         gate.publish(self._pubs[c.ANGULAR_VELOCITY], Float64(data=out.angular_velocity))
-        gate.publish(self._pubs[c.AGV_STATE], AgvState(
-            state=self._state.mode.value, x_velocity=out.x_velocity,
-            y_velocity=out.y_velocity, angular_velocity=out.angular_velocity,
-            displacement=self._sense['e'], time=t))
+        if self._state.mode is not before:   # watchers want changes, not 10 Hz repeats
+            gate.publish(self._pubs[c.AGV_STATE], AgvState(
+                state=self._state.mode.value, x_velocity=out.x_velocity,
+                y_velocity=out.y_velocity, angular_velocity=out.angular_velocity,
+                displacement=self._sense['e'], time=t))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
-from apds_interfaces.msg import LockstepAck, LockstepTick, TopicCount
+from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
 from apds_ros2.qos import qos_for
 
@@ -111,7 +111,9 @@ class LockstepCoordinator:
         self._acked = set()
         self._step_started = time.monotonic()
         tick = LockstepTick(step=step, time=sim_time)
-        tick.published = [TopicCount(topic=t, count=n) for t, n in sorted(self.totals().items())]
+        totals = self.totals()
+        tick.topics = sorted(totals)
+        tick.counts = [totals[t] for t in tick.topics]
         self._tick_pub.publish(tick)
 
     def step_complete(self) -> bool:
@@ -147,7 +149,7 @@ class LockstepCoordinator:
 
     def _on_ack(self, ack: LockstepAck) -> None:
         name = ack.node
-        counts = {tc.topic: int(tc.count) for tc in ack.published}
+        counts = dict(zip(ack.topics, ack.counts, strict=True))
         if ack.kind == LockstepAck.KIND_JOIN:
             # A node joining again under the same name (restarted) counts from zero again.
             for topic, n in self._member_counts.pop(name, {}).items():

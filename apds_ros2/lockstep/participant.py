@@ -24,7 +24,7 @@ from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64
 
-from apds_interfaces.msg import LockstepAck, LockstepTick, TopicCount
+from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
 from apds_ros2.qos import qos_for
 
@@ -53,6 +53,7 @@ class LockstepParticipant:
         self._offset: dict[str, int] = {}
         self._published: dict[str, int] = {}
         self._pending: LockstepTick | None = None
+        self._pending_counts: dict[str, int] = {}
         self._held_step: int | None = None
         self._hold = False
         self._joined = False
@@ -168,18 +169,19 @@ class LockstepParticipant:
             return
         if self._needs_resync:
             self._needs_resync = False
-            counts = {tc.topic: int(tc.count) for tc in tick.published}
+            counts = dict(zip(tick.topics, tick.counts, strict=True))
             for topic in self._gated:
                 self._offset[topic] = counts.get(topic, 0) - self._received[topic]
                 self._deliver(topic, len(self._buffer[topic]))
         self._pending = tick
+        self._pending_counts = dict(zip(tick.topics, tick.counts, strict=True))
         self._try_release()
 
     def _try_release(self) -> None:
         tick = self._pending
         if tick is None:
             return
-        counts = {tc.topic: int(tc.count) for tc in tick.published}
+        counts = self._pending_counts
         due: dict[str, int] = {}
         for topic in self._gated:
             want = counts.get(topic, 0) - self._offset[topic] - self._delivered[topic]
@@ -206,7 +208,8 @@ class LockstepParticipant:
     def _send(self, kind: int, step: int) -> None:
         ack = LockstepAck(kind=kind, node=self._node.get_fully_qualified_name(),
                           step=max(0, step))
-        ack.published = [TopicCount(topic=t, count=n) for t, n in sorted(self._published.items())]
+        ack.topics = sorted(self._published)
+        ack.counts = [self._published[t] for t in ack.topics]
         if kind == LockstepAck.KIND_JOIN:
             ack.subscribed = sorted(self._gated)
         self._ack_pub.publish(ack)
