@@ -16,6 +16,7 @@ from typing import Any
 
 from apds_ros2 import constants as c
 from apds_ros2.agv import machine as agv
+from apds_ros2.agv import tracker
 from apds_ros2.delivery import machine as ds
 from apds_ros2.ecs.scenario import DEFAULT_SCENARIO as TABLE1
 from apds_ros2.ecs.scenario import (
@@ -38,6 +39,7 @@ class OfflineOptions:
     algorithm: str = ''                # '' = the scenario's
     track_file: str = ''
     agv: agv.AgvParams = field(default_factory=agv.AgvParams)
+    controller: str = 'spec'           # or 'tracker' (apds_ros2/agv/tracker.py)
     ds: ds.DsParams = field(default_factory=ds.DsParams)
     step: float = c.CONTROL_PERIOD_S
     substeps: int = 10
@@ -68,7 +70,15 @@ def run_offline(options: OfflineOptions | None = None, track: Track | None = Non
 
     machines = {alg: SchedulerMachine(alg) for alg in c.ALGORITHMS}
     active = o.initial_ss
-    agv_state, ds_state = agv.initial_state(), ds.DsState()
+    if o.controller == 'tracker':
+        agv_react, agv_params = tracker.react, tracker.TrackerParams(
+            speed=o.agv.straight_speed, turn_around_rate=o.agv.turn_around_rate)
+        agv_state = tracker.initial_state()
+    elif o.controller == 'spec':
+        agv_react, agv_params, agv_state = agv.react, o.agv, agv.initial_state()
+    else:
+        raise ValueError(f"controller must be 'spec' or 'tracker', not {o.controller!r}")
+    ds_state = ds.DsState()
     sent_version, sent_algorithm = -1, None
     # What each machine said at the previous step, delivered at this one.
     velocity: agv.AgvOutputs | None = None
@@ -110,10 +120,10 @@ def run_offline(options: OfflineOptions | None = None, track: Track | None = Non
             break
 
         # --- every machine reacts to step k ---------------------------------------------
-        agv_state, velocity = agv.react(agv_state, agv.AgvInputs(
+        agv_state, velocity = agv_react(agv_state, agv.AgvInputs(
             t=t, x=world.x, y=world.y, theta=world.theta, e=world.e,
             start=cmd_event == 'start', stop=cmd_event == 'stop',
-            turn_around=cmd_event == 'turn_around'), o.agv)
+            turn_around=cmd_event == 'turn_around'), agv_params)
         ss = machines[active]
         ss_out = ss.react(SsInputs(t=t, queue=queue, available=available))
         ds_state, ds_out = ds.react(ds_state, ds.DsInputs(

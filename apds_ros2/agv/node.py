@@ -12,12 +12,21 @@ from std_msgs.msg import Float64
 from apds_interfaces.msg import AgvCommand, AgvState
 from apds_ros2 import constants as c
 from apds_ros2.agv import machine as m
+from apds_ros2.agv import tracker
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, guarded, run_node
 from apds_ros2.qos import qos_for
 
 _ACTIONS = {AgvCommand.ACTION_STOP: 'stop', AgvCommand.ACTION_START: 'start',
             AgvCommand.ACTION_TURN_AROUND: 'turn_around'}
+
+
+CONTROLLERS = {
+    'spec': (m.react, lambda p: m.AgvParams(**p), m.initial_state),
+    'tracker': (tracker.react, lambda p: tracker.TrackerParams(
+        speed=p['straight_speed'], turn_around_rate=p['turn_around_rate']),
+        tracker.initial_state),
+}
 
 
 class AgvNode(LifecycleNode):
@@ -27,6 +36,9 @@ class AgvNode(LifecycleNode):
         super().__init__(c.AGV_NODE, **kwargs)
         self._lockstep = declare(self, 'lockstep', False,
                                  'React to the simulator\'s lockstep ticks instead of /time.')
+        self._controller = declare(self, 'controller', 'spec',
+                                   "'spec': the spec's Fig. 2 machine; 'tracker': the PD "
+                                   'tracking controller of apds_ros2/agv/tracker.py')
         self._p = dict(
             epsilon_1=declare(self, 'epsilon_1', c.EPSILON_1_FT,
                               'ft: a turn ends when |e| < epsilon_1', low=0.0),
@@ -53,8 +65,13 @@ class AgvNode(LifecycleNode):
     # --- lifecycle ------------------------------------------------------------------------
     @guarded
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._params = m.AgvParams(**self._p)
-        self._state = m.initial_state()
+        if self._controller not in CONTROLLERS:
+            raise ValueError(f'controller must be one of {sorted(CONTROLLERS)}, '
+                             f'not {self._controller!r}')
+        self._react, make_params, make_state = CONTROLLERS[self._controller]
+        self._params = make_params(self._p)
+        self._initial = make_state
+        self._state = make_state()
         for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
             self._pubs[topic] = self.create_lifecycle_publisher(Float64, topic, qos_for(topic))
         self._pubs[c.AGV_STATE] = self.create_lifecycle_publisher(
@@ -66,7 +83,7 @@ class AgvNode(LifecycleNode):
         gate.subscribe(AgvCommand, c.CMD, self._on_cmd)
         gate.join()
         self._gate = gate
-        self.get_logger().info(f'configured: {self._params}')
+        self.get_logger().info(f'configured ({self._controller} controller): {self._params}')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -75,7 +92,7 @@ class AgvNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # The ECS holds the last command: leave the vehicle standing, not driving blind.
-        self._state = m.initial_state()
+        self._state = self._initial()
         if self._gate is not None:
             for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
                 self._gate.publish(self._pubs[topic], Float64(data=0.0))
@@ -126,7 +143,7 @@ class AgvNode(LifecycleNode):
         inp = m.AgvInputs(t=t, start=event == 'start', stop=event == 'stop',
                           turn_around=event == 'turn_around', **self._sense)
         before = self._state.mode
-        self._state, out = m.react(self._state, inp, self._params)
+        self._state, out = self._react(self._state, inp, self._params)
         gate = self._gate
         gate.publish(self._pubs[c.X_VELOCITY], Float64(data=out.x_velocity))
         gate.publish(self._pubs[c.Y_VELOCITY], Float64(data=out.y_velocity))
