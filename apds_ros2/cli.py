@@ -33,7 +33,7 @@ def _say(text: str) -> None:
 
 
 def _progress_line(label: str) -> Callable:
-    """A one-line progress display: sim time, deliveries, AGV and DS state."""
+    """A one-line progress display: sim time, deliveries done/total, AGV state and DS phase."""
     interactive = sys.stdout.isatty()
     last = {'text': ''}
 
@@ -41,8 +41,9 @@ def _progress_line(label: str) -> Callable:
         world = system.sim.world if system.sim is not None else None
         if world is None:
             return
-        r = world.results()
-        text = (f'[{label}] t={world.time:7.1f} s  delivered {r["delivered"]}/{r["requested"]}'
+        done = sum(p.dropped_off is not None for p in world.packages.values())
+        total = max(len(world.packages), world.expected_scenario_requests)
+        text = (f'[{label}] t={world.time:7.1f} s  delivered {done}/{total}'
                 f'  AGV {system.agv._state.mode.value:<11} DS {system.ds._state.phase.value}')
         if text == last['text']:
             return
@@ -68,6 +69,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
                    help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
                         "('state', default) or since the run started ('run')")
+    p.add_argument('--controller', choices=('spec', 'tracker'), default='spec',
+                   help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
+                        'tracking controller (docs/agv.md)')
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
 
 
@@ -75,36 +79,68 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
     from apds_ros2.bringup import RunOptions
     return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                       algorithm=algorithm, results_file=results_file, executor=args.executor,
-                      agv_overrides={'turn_clock': args.turn_clock},
+                      agv_overrides={'turn_clock': args.turn_clock,
+                                     'controller': args.controller},
                       sim_overrides={'seed': args.seed})
 
 
 @command('demo', 'the main job: Table 1 under FCFS, then EDF, with the report')
 def demo(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(prog='./apds demo', description=(
-        'Run the whole system (ECS simulator + APDS nodes) on a scenario under each '
-        'algorithm in turn, print Table 1 with both drop-off columns, max lateness and '
-        'makespan, and write a report folder.'))
+    p = argparse.ArgumentParser(
+        prog='./apds demo', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            'Run the whole system (the ECS simulator and the APDS nodes: agv, ss_fcfs, ss_edf,\n'
+            'ds and the lifecycle manager) on a scenario once per algorithm, print Table 1\n'
+            'with both drop-off columns, each package\'s lateness, each algorithm\'s maximum\n'
+            'lateness and makespan, and write a report folder. The ROS graph of the first run\n'
+            'is captured while it runs and drawn as the composition diagram.'),
+        epilog=(
+            'report folder (--out):\n'
+            '  report.md                 Table 1 filled in, the metrics, every picture\n'
+            '  results.json              per algorithm: packages (arrival, deadline, pick-up,\n'
+            '                            drop-off, lateness), max_lateness, makespan\n'
+            '  table.md, table.csv       Table 1 with both drop-off columns\n'
+            '  sim-<ALG>.json            the simulator\'s own record of each run (with trace)\n'
+            '  graph.json                nodes and topics of the running system\n'
+            '  diagram.svg, diagram.png  the APDS composition machine and the ECS\n'
+            '  track-<ALG>.png           driven path coloured by |e(t)|\n'
+            '  displacement-<ALG>.png    e(t) against eps1, eps2 and the half-width\n'
+            '  gantt-<ALG>.png           per package: wait, travel, delivery, deadline\n'
+            '  lateness.png              lateness per package, algorithms side by side\n'
+            '\nexit status: 0 when every run delivered everything, 1 otherwise.'))
     add_run_options(p)
     p.add_argument('--algorithms', default='FCFS,EDF',
                    help='comma-separated algorithms to run, in order (default FCFS,EDF)')
     p.add_argument('--out', default='out/demo', help='report folder (default out/demo)')
-    p.add_argument('--no-plots', action='store_true', help='skip the pictures')
+    p.add_argument('--no-plots', action='store_true',
+                   help='skip the pictures (plots and diagram); the tables and graph.json are '
+                        'still written')
     args = p.parse_args(argv)
     algorithms = [a.strip().upper() for a in args.algorithms.split(',') if a.strip()]
+    if not algorithms:
+        p.error('--algorithms names no algorithm')
     for a in algorithms:
         if a not in c.ALGORITHMS:
             p.error(f'unknown algorithm {a!r}; use {", ".join(c.ALGORITHMS)}')
     from apds_ros2.bringup import run_once
     from apds_ros2.report import table
+    from apds_ros2.report.graph import GraphCapture, missing
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     by_alg: dict[str, dict] = {}
+    capture = GraphCapture()
     started = time.monotonic()
-    for alg in algorithms:
+    for index, alg in enumerate(algorithms):
+        show = _progress_line(alg)
+
+        def progress(system: ApdsSystem, show: Callable = show, first: bool = index == 0) -> None:
+            show(system)
+            if first:
+                capture.offer(system)
+
         t0 = time.monotonic()
         results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
-                           progress=_progress_line(alg))
+                           progress=progress)
         if sys.stdout.isatty():
             print()
         wall = time.monotonic() - t0
@@ -115,12 +151,30 @@ def demo(argv: Sequence[str]) -> int:
              f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
         if not results['complete']:
             _say(f'[{alg}] the run did not complete: {results.get("end")}')
+    if capture.graph is None:
+        _say('graph: not captured (the lifecycle manager never reported the APDS active); '
+             'no diagram')
+    elif not capture.complete:
+        _say(f'graph: captured without {", ".join(missing(capture.graph))}')
     from apds_ros2.report.build import write_report
-    write_report(out, by_alg, plots=not args.no_plots)
+    written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph)
     _say('')
-    _say(table.text(by_alg, algorithms))
-    _say(f'report: {out}/ (results.json, table.md, table.csv'
-         + ('' if args.no_plots else ', plots') + f'); {time.monotonic() - started:.1f} s wall')
+    _say(table.text(by_alg, algorithms).rstrip())
+    latest = [(r['latest_drop_off'], alg) for alg, r in by_alg.items()
+              if r['latest_drop_off'] is not None]
+    if latest:
+        t, alg = max(latest)
+        _say(f'latest drop-off: {t:.1f} s ({alg})')
+    best = json.loads((out / 'results.json').read_text()).get('optimal', {}).get('OPTIMAL')
+    if isinstance(best, dict) and isinstance(best.get('simulated'), dict):
+        _say(f'optimum (report.md): order {best.get("order")}, max lateness '
+             f'{best["simulated"].get("max_lateness")} s, makespan '
+             f'{best["simulated"].get("makespan")} s')
+    _say('')
+    sims = [out / f'sim-{alg}.json' for alg in algorithms if (out / f'sim-{alg}.json').is_file()]
+    _say(f'report: {out}/report.md; files written ({time.monotonic() - started:.1f} s wall):')
+    for path in sorted(set(written + sims), key=lambda q: q.name):
+        _say(f'  {path}')
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
 
 
