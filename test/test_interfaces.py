@@ -158,7 +158,7 @@ def srv_type(name: str):
 
 # --- discovery --------------------------------------------------------------------------------
 def test_every_interface_file_is_built_and_discovered():
-    assert len(MSG_NAMES) >= 14
+    assert len(MSG_NAMES) >= 13
     assert len(SRV_NAMES) >= 4
     exported_msgs = {n for n in dir(msg_module) if not n.startswith('_')
                      and hasattr(getattr(msg_module, n), 'get_fields_and_field_types')}

@@ -156,6 +156,8 @@ class LockstepCoordinator:
                 self._retired[topic] = self._retired.get(topic, 0) + n
             self.members[name] = set(ack.subscribed)
             self._member_counts[name] = counts
+            # It never saw the open step's tick: wait for it from the next step on.
+            self._acked.add(name)
         elif ack.kind == LockstepAck.KIND_LEAVE:
             self.members.pop(name, None)
             self._member_counts[name] = counts

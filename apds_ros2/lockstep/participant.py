@@ -58,7 +58,8 @@ class LockstepParticipant:
         self._hold = False
         self._joined = False
         self._needs_resync = False
-        self._seen_tick = False
+        self._seen_tick_before_join = False
+        self._first_tick_after_join = False
         self._last_step = -1
         self._ack_pub: Publisher | None = None
         self._join_timer = None
@@ -155,18 +156,22 @@ class LockstepParticipant:
         self._node.destroy_timer(self._join_timer)
         self._join_timer = None
         self._joined = True
-        # Subscriptions made after the run started missed messages: count from the next tick.
-        self._needs_resync = self._seen_tick
+        self._first_tick_after_join = True
         self._send(LockstepAck.KIND_JOIN, self._last_step)
 
     def _on_time(self, msg: Float64) -> None:
         self._on_step(-1, float(msg.data))
 
     def _on_tick(self, tick: LockstepTick) -> None:
-        self._seen_tick = True
         if not self._joined:
+            self._seen_tick_before_join = True
             self._last_step = int(tick.step)
             return
+        if self._first_tick_after_join:
+            self._first_tick_after_join = False
+            # Joined after the run started (a restarted node): our subscriptions missed what
+            # was published before them, so count from this tick on.
+            self._needs_resync = self._seen_tick_before_join or tick.step > 0
         if self._needs_resync:
             self._needs_resync = False
             counts = dict(zip(tick.topics, tick.counts, strict=True))

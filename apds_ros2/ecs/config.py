@@ -1,0 +1,97 @@
+"""The simulator node's parameters: names, defaults, descriptions, and their validation.
+
+Pure (no ROS): the node declares ``PARAMETERS`` and passes the values to ``validate``; the
+same table is what ``config/ecs_sim.yaml`` spells out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from apds_ros2 import constants as c
+from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS
+
+LOCKSTEP = 'lockstep'
+REALTIME = 'realtime'
+MODES = (LOCKSTEP, REALTIME)
+DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.MANAGER_NODE)
+
+# (name, default, description); the default's type is the parameter's type.
+PARAMETERS: tuple[tuple[str, Any, str], ...] = (
+    ('track_file', '', "Track YAML (docs/track.md); '' = the course track."),
+    ('scenario_file', '', "Scenario YAML (docs/simulator.md); '' = Table 1 (table1.yaml)."),
+    ('algorithm', '', "Initial algorithm, FCFS or EDF; '' = the scenario's."),
+    ('mode', LOCKSTEP, "'lockstep': step when every participant has answered (deterministic); "
+                       "'realtime': step on a wall timer."),
+    ('real_time_factor', c.COURSE_REAL_TIME_FACTOR,
+     'realtime mode: simulation seconds per wall second (the course runs at 2.0).'),
+    ('step', c.CONTROL_PERIOD_S, 'Simulation seconds per control step (one /time message).'),
+    ('physics_substeps', DEFAULT_SUBSTEPS, 'Integration substeps per control step.'),
+    ('request_period', 1.0, 'Simulation seconds between periodic /request publications.'),
+    ('off_track_limit', DEFAULT_OFF_TRACK_LIMIT_FT,
+     'ft: |e| beyond this is an off-track event (default 2*epsilon_2).'),
+    ('lockstep_participants', list(DEFAULT_PARTICIPANTS),
+     'lockstep mode: the nodes that must join before step 0.'),
+    ('lockstep_ack_timeout', 10.0,
+     'lockstep mode: wall seconds a member may take to ack a step before it is dropped.'),
+    ('results_file', '', "Where to write the results JSON at the end; '' = nowhere."),
+    ('stop_at_end', True, 'Stop stepping when the scenario ends.'),
+    ('seed', 0, 'Seed of the Add to Q random generator.'),
+)
+
+
+class ConfigError(ValueError):
+    """A parameter value the simulator cannot run with; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    track_file: str
+    scenario_file: str
+    algorithm: str
+    mode: str
+    real_time_factor: float
+    step: float
+    physics_substeps: int
+    request_period: float
+    off_track_limit: float
+    lockstep_participants: tuple[str, ...]
+    lockstep_ack_timeout: float
+    results_file: str
+    stop_at_end: bool
+    seed: int
+
+
+def _fail(name: str, problem: str) -> None:
+    raise ConfigError(f"parameter '{name}': {problem}")
+
+
+def validate(values: dict[str, Any]) -> SimConfig:
+    """Check every parameter; the first problem raises ConfigError."""
+    v = dict(values)
+    for name in ('track_file', 'scenario_file'):
+        if v[name] and not Path(v[name]).is_file():
+            _fail(name, f'no such file: {v[name]}')
+    if v['algorithm'] not in ('', *c.ALGORITHMS):
+        _fail('algorithm', f"must be '', {' or '.join(c.ALGORITHMS)}, got {v['algorithm']!r}")
+    if v['mode'] not in MODES:
+        _fail('mode', f"must be {' or '.join(MODES)}, got {v['mode']!r}")
+    for name in ('real_time_factor', 'step', 'request_period', 'off_track_limit',
+                 'lockstep_ack_timeout'):
+        x = v[name]
+        if not (isinstance(x, (int, float)) and math.isfinite(x) and x > 0):
+            _fail(name, f'must be a finite number > 0, got {x!r}')
+    if not (isinstance(v['physics_substeps'], int) and v['physics_substeps'] >= 1):
+        _fail('physics_substeps', f"must be an integer >= 1, got {v['physics_substeps']!r}")
+    participants = tuple(v['lockstep_participants'])
+    if any(not p or not isinstance(p, str) for p in participants):
+        _fail('lockstep_participants', f'names must be non-empty strings, got {participants!r}')
+    if len(set(participants)) != len(participants):
+        _fail('lockstep_participants', f'names repeat: {participants!r}')
+    if v['results_file'] and Path(v['results_file']).is_dir():
+        _fail('results_file', f"is a directory: {v['results_file']}")
+    v['lockstep_participants'] = participants
+    return SimConfig(**{k: v[k] for k in SimConfig.__dataclass_fields__})

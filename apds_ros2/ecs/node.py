@@ -1,0 +1,385 @@
+"""The ECS simulator node: a thin ROS 2 shell around the pure ``World`` (docs/simulator.md).
+
+Each control step k (simulation time t_k = k * step): the inputs received so far are already
+applied to the world; the world advances one step (none at k = 0); requests received on
+/addRequest in lockstep mode and the scenario's events due at t_k are applied; then the
+events, /request (on change and every request_period), /algorithm (at step 0 and on change),
+the pose, e(t), /clock and /time are published, and in lockstep mode the tick of step k.
+
+'realtime' mode steps on a wall timer of step / real_time_factor seconds. 'lockstep' mode
+steps as soon as every lockstep member has acked the previous step and every message it
+counted has arrived (apds_ros2.lockstep.coordinator, docs/lockstep.md).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from apds_interfaces.msg import (
+    DeliveryReport,
+    PackageQueue,
+    PackageRequest,
+    PickupRequest,
+    SimEvent,
+)
+from apds_interfaces.srv import SubmitRequest
+from apds_ros2 import constants as c
+from apds_ros2.ecs import world as w
+from apds_ros2.ecs.config import LOCKSTEP, PARAMETERS, ConfigError, validate
+from apds_ros2.ecs.scenario import (
+    DEFAULT_SCENARIO,
+    ScenarioRunner,
+    check_against_track,
+    load_scenario,
+)
+from apds_ros2.lockstep.coordinator import LockstepCoordinator
+from apds_ros2.node_support import declare, run_node
+from apds_ros2.qos import qos_for
+from apds_ros2.track.geometry import DEFAULT_TRACK, default_track, load_track
+
+_KINDS = {
+    w.ARRIVED: SimEvent.KIND_ARRIVED,
+    w.PICKED_UP: SimEvent.KIND_PICKED_UP,
+    w.DELIVERED: SimEvent.KIND_DELIVERED,
+    w.REFUSED: SimEvent.KIND_REFUSED,
+    w.OFF_TRACK: SimEvent.KIND_OFF_TRACK,
+    w.BACK_ON_TRACK: SimEvent.KIND_BACK_ON_TRACK,
+    w.ALGORITHM: SimEvent.KIND_ALGORITHM,
+    # SimEvent has no lockstep kind: a dropped member goes out as a refusal on /ecs/ack.
+    w.LOCKSTEP_DROPPED: SimEvent.KIND_REFUSED,
+}
+START_POLL_S = 0.02        # lockstep: how often to check whether every participant joined
+WATCHDOG_S = 0.05          # lockstep: ack timeouts, and the pace of a run with no members
+FREE_RUN_BURST = 50        # lockstep with no members: steps per watchdog tick at most
+
+
+class EcsSimNode(Node):
+    """The course's e-commerce service, simulated: world, clock, package queue and judge."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(c.SIM_NODE, **kwargs)
+        self.config = cfg = validate(
+            {name: declare(self, name, default, text) for name, default, text in PARAMETERS})
+        if not cfg.track_file and not DEFAULT_TRACK.is_file():
+            raise ConfigError(f"parameter 'track_file': '' means the course track "
+                              f'{DEFAULT_TRACK}, which does not exist yet')
+        track = load_track(cfg.track_file) if cfg.track_file else default_track()
+        scenario = load_scenario(cfg.scenario_file or DEFAULT_SCENARIO)
+        check_against_track(scenario, track)
+        self.world = w.World(track, algorithm=cfg.algorithm or scenario.algorithm,
+                             substeps=cfg.physics_substeps, off_track_limit=cfg.off_track_limit,
+                             pose=scenario.start)
+        self.runner = ScenarioRunner(scenario, self.world)
+        self._buttons = w.RandomRequests(track.houses, cfg.seed)
+        self.finished = False
+        self._done = threading.Event()
+        self._end: dict[str, Any] | None = None
+        self._stopped = False
+        self._k = -1                                   # the last step run
+        self._tick_wall = 0.0                          # wall time of the last tick
+        self._request_every = max(1, round(cfg.request_period / cfg.step))
+        self._sent_queue_version = -1
+        self._sent_algorithm: str | None = None
+        self._pending_adds: list[PackageRequest] = []
+        self._lockstep = cfg.mode == LOCKSTEP
+
+        outputs = [(Float64, topic) for topic in (
+            c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
+            c.DISPLACEMENT)]
+        outputs += [(Clock, c.CLOCK), (PackageQueue, c.REQUEST), (String, c.ALGORITHM),
+                    (SimEvent, c.EVENTS)]
+        self._pubs: dict[str, Publisher] = {
+            topic: self.create_publisher(msg_type, topic, qos_for(topic))
+            for msg_type, topic in outputs}
+
+        self._coordinator: LockstepCoordinator | None = None
+        if self._lockstep:
+            self._coordinator = LockstepCoordinator(
+                self, expected=cfg.lockstep_participants, ack_timeout_s=cfg.lockstep_ack_timeout,
+                on_dropped=self._on_dropped, on_progress=self._pump)
+            self._coordinator.declare_own_topics(self._pubs)
+        inputs = ((Float64, c.X_VELOCITY, self._on_x_velocity),
+                  (Float64, c.Y_VELOCITY, self._on_y_velocity),
+                  (Float64, c.ANGULAR_VELOCITY, self._on_angular_velocity),
+                  (PickupRequest, c.PICKUP, self._on_pickup),
+                  (DeliveryReport, c.DELIVERED, self._on_delivered))
+        for msg_type, topic, callback in inputs:
+            if self._coordinator is not None:
+                self._coordinator.subscribe(msg_type, topic, callback)
+            else:
+                self.create_subscription(msg_type, topic, callback, qos_for(topic))
+        # Not gated: anyone may add a request (tests, the web page); lockstep applies it at
+        # the next step boundary.
+        self.create_subscription(PackageRequest, c.ADD_REQUEST, self._on_add_request,
+                                 qos_for(c.ADD_REQUEST))
+        self.create_service(SubmitRequest, c.SUBMIT_REQUEST, self._srv_submit)
+        self.create_service(Trigger, c.ADD_RANDOM, self._srv_add_random)
+        self.create_service(Trigger, c.SET_EDF, self._srv_set_edf)
+        self.create_service(Trigger, c.SET_FCFS, self._srv_set_fcfs)
+
+        if self._lockstep:
+            self._start_timer = self.create_timer(START_POLL_S, self._try_start)
+            self.create_timer(WATCHDOG_S, self._watchdog)
+        else:
+            self._step_timer = self.create_timer(cfg.step / cfg.real_time_factor,
+                                                 self._realtime_step)
+        self.get_logger().info(
+            f'{cfg.mode} run of scenario {scenario.name!r} ({scenario.total_requests} requests) '
+            f'on track {track.name!r}, {self.world.algorithm}, step {cfg.step:g} s'
+            + (f', waiting for {", ".join(cfg.lockstep_participants) or "no one"}'
+               if self._lockstep else f', x{cfg.real_time_factor:g} real time'))
+
+    # --- for in-process users ---------------------------------------------------------------
+    def results(self) -> dict[str, Any]:
+        """The judge's record so far (docs/simulator.md, 'Results')."""
+        return {
+            **self.world.results(),
+            'scenario': self.runner.scenario.name,
+            'track': self.world.track.name,
+            'mode': self.config.mode,
+            'step': self.config.step,
+            'steps': self._k + 1,
+            'end': self._end,
+        }
+
+    def wait_finished(self, timeout: float | None = None) -> bool:
+        """Block until the scenario ends (True) or ``timeout`` wall seconds pass (False)."""
+        return self._done.wait(timeout)
+
+    @property
+    def done(self) -> threading.Event:
+        """Set when the scenario has ended and its results are final."""
+        return self._done
+
+    # --- inputs ----------------------------------------------------------------------------
+    def _on_x_velocity(self, msg: Float64) -> None:
+        self.world.set_velocity(vx=msg.data, topic=c.X_VELOCITY)
+        self._flush_events()
+
+    def _on_y_velocity(self, msg: Float64) -> None:
+        self.world.set_velocity(vy=msg.data, topic=c.Y_VELOCITY)
+        self._flush_events()
+
+    def _on_angular_velocity(self, msg: Float64) -> None:
+        self.world.set_velocity(omega=msg.data, topic=c.ANGULAR_VELOCITY)
+        self._flush_events()
+
+    def _on_pickup(self, msg: PickupRequest) -> None:
+        self.world.pickup(int(msg.id))
+        self._flush_events()
+
+    def _on_delivered(self, msg: DeliveryReport) -> None:
+        self.world.deliver(int(msg.id))
+        self._flush_events()
+
+    def _on_add_request(self, msg: PackageRequest) -> None:
+        if self._lockstep:
+            self._pending_adds.append(msg)
+        else:
+            self._add(msg, c.ADD_REQUEST, w.FROM_TOPIC)
+
+    def _add(self, msg: PackageRequest, topic: str, source: str) -> w.Decision:
+        decision = self.world.add_request(
+            int(msg.house_number), msg.delivery_time, msg.deadline, msg.location_x,
+            msg.location_y, topic=topic, source=source)
+        self._flush_events()
+        return decision
+
+    def _srv_submit(self, request: SubmitRequest.Request,
+                    response: SubmitRequest.Response) -> SubmitRequest.Response:
+        d = self._add(request.request, c.SUBMIT_REQUEST, w.FROM_SERVICE)
+        response.accepted, response.id, response.reason = d.accepted, d.package_id, d.reason
+        return response
+
+    def _srv_add_random(self, _request: Trigger.Request,
+                        response: Trigger.Response) -> Trigger.Response:
+        d = self.world.add_random(self._buttons)
+        self._flush_events()
+        response.success = d.accepted
+        if d.accepted:
+            p = self.world.packages[d.package_id]
+            response.message = (f'package {p.id}: house {p.house}, delivery_time '
+                                f'{p.delivery_time:g} s, deadline {p.deadline:g} s')
+        else:
+            response.message = d.reason
+        return response
+
+    def _srv_set_edf(self, _request: Trigger.Request,
+                     response: Trigger.Response) -> Trigger.Response:
+        return self._set_algorithm(c.EDF, c.SET_EDF, response)
+
+    def _srv_set_fcfs(self, _request: Trigger.Request,
+                      response: Trigger.Response) -> Trigger.Response:
+        return self._set_algorithm(c.FCFS, c.SET_FCFS, response)
+
+    def _set_algorithm(self, name: str, topic: str,
+                       response: Trigger.Response) -> Trigger.Response:
+        d = self.world.set_algorithm(name, topic=topic)
+        self._flush_events()
+        response.success = d.accepted
+        response.message = f'{name} from the next step on' if d.accepted else d.reason
+        return response
+
+    # --- stepping --------------------------------------------------------------------------
+    def _realtime_step(self) -> None:
+        if not self._stopped:
+            self._k += 1
+            self._run_step(self._k)
+
+    def _try_start(self) -> None:
+        co = self._coordinator
+        if not co.ready_to_start():
+            missing = co.missing()
+            self.get_logger().info(
+                f'lockstep: waiting for {", ".join(missing)} to join' if missing else
+                'lockstep: waiting for the members\' subscriptions to match',
+                throttle_duration_sec=1.0)
+            return
+        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
+        members = ', '.join(sorted(co.members)) or 'no one'
+        self.get_logger().info(f'lockstep: starting with {members}')
+        self._k = 0
+        self._run_step(0)
+        self._pump()
+
+    def _pump(self) -> None:
+        """Run the next steps while the barrier lets them through."""
+        if self._k < 0 or self._stopped:
+            return
+        for _ in range(FREE_RUN_BURST):
+            if self._stopped or not self._coordinator.step_complete():
+                return
+            self._k += 1
+            self._run_step(self._k)
+
+    def _watchdog(self) -> None:
+        if self._k < 0 or self._stopped:
+            return
+        co = self._coordinator
+        co.check_timeouts()
+        self._pump()
+        # Every member acked yet the step does not close: a counted message never arrived
+        # (a writer that had not matched us, or a second writer on a gated topic).
+        waited = time.monotonic() - self._tick_wall
+        if waited > 2 * self.config.lockstep_ack_timeout:
+            self.get_logger().warning(
+                f'lockstep: step {co.step} open for {waited:.0f} s waiting for '
+                f'{", ".join(sorted(co.members)) or "no one"} or for messages they counted',
+                throttle_duration_sec=5.0)
+
+    def _on_dropped(self, name: str, reason: str) -> None:
+        self.get_logger().warning(f'lockstep: dropped {name}: {reason}')
+        self.world.record_event(w.LOCKSTEP_DROPPED, topic=c.ACK, detail=name,
+                                reason=f'lockstep member {name} dropped: {reason}')
+        self._flush_events()
+
+    def _run_step(self, k: int) -> None:
+        step = self.config.step
+        t = k * step
+        if k > 0:
+            self.world.advance(step, now=t)
+        adds, self._pending_adds = self._pending_adds, []
+        for msg in adds:
+            self._add(msg, c.ADD_REQUEST, w.FROM_TOPIC)
+        self.runner.apply_due(t)
+        reason = None if self.finished else self.runner.ended(t)
+        self._flush_events()
+        if reason is not None:
+            self._finish(reason, t)
+        self._publish_state(k, t)
+        if self._coordinator is not None:
+            self._coordinator.publish_tick(k, t)
+            self._tick_wall = time.monotonic()
+        if reason is not None:
+            if self.config.stop_at_end:
+                self._stopped = True
+                if not self._lockstep:
+                    self._step_timer.cancel()
+            self._done.set()
+
+    def _finish(self, reason: str, t: float) -> None:
+        self.finished = True
+        self._end = {'reason': reason, 'time': t}
+        path = self.config.results_file
+        r = self.results()
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_text(w.results_json(r))
+        self.get_logger().info(
+            f'run complete at {t:.1f} s ({reason}): {r["delivered"]}/{r["requested"]} '
+            f'delivered, max lateness {r["max_lateness"]}, makespan {r["makespan"]}'
+            + (f', results in {path}' if path else ''))
+        self._send(self._pubs[c.EVENTS], SimEvent(kind=SimEvent.KIND_RUN_COMPLETE,
+                                                  detail=path, time=t))
+
+    # --- output ----------------------------------------------------------------------------
+    def _send(self, pub: Publisher, msg: Any) -> None:
+        if self._coordinator is not None:
+            self._coordinator.publish(pub, msg)
+        else:
+            pub.publish(msg)
+
+    def _flush_events(self) -> None:
+        events = self.world.drain_events()
+        if not events:
+            return
+        log = self.get_logger()
+        for ev in events:
+            if ev.kind in (w.REFUSED, w.OFF_TRACK):
+                log.warning(f'{ev.time:.1f} s {ev.kind} {ev.topic} {ev.package_id}: {ev.reason}')
+            elif ev.kind != w.BACK_ON_TRACK:
+                log.info(f'{ev.time:.1f} s {ev.kind} {ev.package_id}: {ev.detail}')
+            self._send(self._pubs[c.EVENTS], SimEvent(
+                kind=_KINDS[ev.kind], package_id=ev.package_id, topic=ev.topic,
+                reason=ev.reason, detail=ev.detail, time=ev.time))
+
+    def _publish_state(self, k: int, t: float) -> None:
+        world, pubs = self.world, self._pubs
+        if world.queue_version != self._sent_queue_version or k % self._request_every == 0:
+            self._sent_queue_version = world.queue_version
+            self._send(pubs[c.REQUEST], PackageQueue(time=t, packages=[
+                PackageRequest(id=p.id, house_number=p.house, location_x=p.location_x,
+                               location_y=p.location_y, delivery_time=p.delivery_time,
+                               deadline=p.deadline, arrival_time=p.arrival)
+                for p in world.queue]))
+        if world.algorithm != self._sent_algorithm:
+            self._sent_algorithm = world.algorithm
+            self._send(pubs[c.ALGORITHM], String(data=world.algorithm))
+        for topic, value in ((c.X_POSITION, world.x), (c.Y_POSITION, world.y),
+                             (c.ANGLE_POSITION, world.theta),
+                             (c.ANGLE_POSITION_SPEC, world.theta),
+                             (c.DISPLACEMENT, world.e)):
+            self._send(pubs[topic], Float64(data=value))
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+        self._send(pubs[c.CLOCK], clock)
+        self._send(pubs[c.TIME], Float64(data=t))
+
+
+def _make_node() -> EcsSimNode:
+    try:
+        return EcsSimNode()
+    except ValueError as exc:   # a bad parameter, scenario or track file: say which, and stop
+        rclpy.logging.get_logger(c.SIM_NODE).fatal(str(exc))
+        raise SystemExit(2) from exc
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the simulator until Ctrl-C (parameters: config/ecs_sim.yaml, docs/simulator.md)."""
+    run_node(_make_node, args)
+
+
+if __name__ == '__main__':
+    main(sys.argv)

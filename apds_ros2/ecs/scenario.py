@@ -1,0 +1,270 @@
+"""Scenarios: the workload of one simulator run, read from YAML (format in docs/simulator.md).
+
+    name: table1                   # optional, default: the file's stem
+    description: free text         # optional
+    algorithm: FCFS                # initial algorithm, FCFS or EDF (default FCFS)
+    end:
+      all_delivered: true          # end once every scenario request is delivered (default true)
+      max_time: 2000               # ...or at this simulation time, whichever comes first
+    start: {x: 52.5, y: 267.5, theta: 1.5708}   # optional start pose (default: the pickup)
+    requests:                      # timed requests, any order
+      - {at: 2, delivery_time: 3, house: 3, deadline: 140}
+      - {at: 5, delivery_time: 1, house: 1, deadline: 90, location: {x: 575, y: 265}}
+    switches:                      # timed algorithm switches
+      - {at: 100, algorithm: EDF}
+    random:                        # optional seeded random requests (the Add to Q generator)
+      {count: 5, seed: 1, start: 0, period: 10}   # at start, start+period, ...
+
+Every time is in simulation seconds; ``deadline`` is absolute. Errors name the file and field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from apds_ros2 import constants as c
+from apds_ros2.ecs.world import FROM_SCENARIO, RandomRequests, World
+from apds_ros2.track.geometry import Track
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
+DEFAULT_SCENARIO = SCENARIO_DIR / 'table1.yaml'
+DUE_TOLERANCE_S = 1e-9
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be run: the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Request:
+    at: float
+    house: int
+    delivery_time: float
+    deadline: float
+    location: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Switch:
+    at: float
+    algorithm: str
+
+
+@dataclass(frozen=True)
+class RandomBatch:
+    count: int
+    seed: int
+    start: float
+    period: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    algorithm: str
+    all_delivered: bool
+    max_time: float
+    requests: tuple[Request, ...] = ()
+    switches: tuple[Switch, ...] = ()
+    random: RandomBatch | None = None
+    start: tuple[float, float, float] | None = None
+    description: str = ''
+    source: str = '<scenario>'
+
+    @property
+    def total_requests(self) -> int:
+        return len(self.requests) + (self.random.count if self.random else 0)
+
+
+class _Fields:
+    """Reads one mapping of a scenario, naming the file and field in every error."""
+
+    def __init__(self, source: str, where: str, data: Any, allowed: set[str]) -> None:
+        self.source, self.where = source, where
+        if not isinstance(data, dict):
+            self.fail('', f'must be a mapping, got {type(data).__name__}')
+        unknown = sorted(set(map(str, data)) - allowed)
+        if unknown:
+            self.fail('', f'unknown field(s) {", ".join(unknown)} (allowed: '
+                          f'{", ".join(sorted(allowed))})')
+        self.data = data
+
+    def fail(self, key: str, problem: str) -> None:
+        field = '.'.join(p for p in (self.where, key) if p) or '(top level)'
+        raise ScenarioError(f'{self.source}: {field}: {problem}')
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def number(self, key: str, default: float | None = None, *, minimum: float | None = None,
+               positive: bool = False) -> float:
+        if key not in self.data:
+            if default is None:
+                self.fail(key, 'is required')
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(key, f'must be a finite number, got {v!r}')
+        if minimum is not None and v < minimum:
+            self.fail(key, f'must be >= {minimum:g}, got {v!r}')
+        if positive and v <= 0:
+            self.fail(key, f'must be > 0, got {v!r}')
+        return float(v)
+
+    def integer(self, key: str, default: int | None = None, *, minimum: int | None = None) -> int:
+        if key not in self.data:
+            if default is None:
+                self.fail(key, 'is required')
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(key, f'must be an integer, got {v!r}')
+        if minimum is not None and v < minimum:
+            self.fail(key, f'must be >= {minimum}, got {v!r}')
+        return v
+
+    def algorithm(self, key: str, default: str | None = None) -> str:
+        v = self.data.get(key, default)
+        if v not in c.ALGORITHMS:
+            self.fail(key, f'must be one of {", ".join(c.ALGORITHMS)}, got {v!r}')
+        return v
+
+    def boolean(self, key: str, default: bool) -> bool:
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            self.fail(key, f'must be true or false, got {v!r}')
+        return v
+
+    def text(self, key: str, default: str) -> str:
+        v = self.data.get(key, default)
+        if not isinstance(v, str):
+            self.fail(key, f'must be a string, got {v!r}')
+        return v
+
+    def items(self, key: str) -> list[Any]:
+        v = self.data.get(key, [])
+        if v is None:
+            return []
+        if not isinstance(v, list):
+            self.fail(key, f'must be a list, got {type(v).__name__}')
+        return v
+
+
+def _request(source: str, i: int, data: Any) -> Request:
+    f = _Fields(source, f'requests[{i}]', data,
+                {'at', 'delivery_time', 'house', 'deadline', 'location'})
+    location = None
+    if f.has('location'):
+        loc = _Fields(source, f'requests[{i}].location', data['location'], {'x', 'y'})
+        location = (loc.number('x'), loc.number('y'))
+    return Request(at=f.number('at', minimum=0.0), house=f.integer('house', minimum=1),
+                   delivery_time=f.number('delivery_time', minimum=0.0),
+                   deadline=f.number('deadline'), location=location)
+
+
+def parse_scenario(data: Any, source: str = '<scenario>', name: str = 'scenario') -> Scenario:
+    """A Scenario from already-parsed YAML; ``source`` names it in errors."""
+    top = _Fields(source, '', data if data is not None else {},
+                  {'name', 'description', 'algorithm', 'end', 'start', 'requests', 'switches',
+                   'random'})
+    end = _Fields(source, 'end', top.data.get('end', {}), {'all_delivered', 'max_time'})
+    start = None
+    if top.has('start'):
+        s = _Fields(source, 'start', top.data['start'], {'x', 'y', 'theta'})
+        start = (s.number('x'), s.number('y'), s.number('theta'))
+    switches = []
+    for i, item in enumerate(top.items('switches')):
+        sw = _Fields(source, f'switches[{i}]', item, {'at', 'algorithm'})
+        switches.append(Switch(at=sw.number('at', minimum=0.0),
+                               algorithm=sw.algorithm('algorithm')))
+    batch = None
+    if top.has('random'):
+        r = _Fields(source, 'random', top.data['random'], {'count', 'seed', 'start', 'period'})
+        batch = RandomBatch(count=r.integer('count', minimum=0), seed=r.integer('seed', 0),
+                            start=r.number('start', 0.0, minimum=0.0),
+                            period=r.number('period', 10.0, positive=True))
+    return Scenario(
+        name=top.text('name', name), description=top.text('description', ''),
+        algorithm=top.algorithm('algorithm', c.FCFS),
+        all_delivered=end.boolean('all_delivered', True),
+        max_time=end.number('max_time', positive=True),
+        requests=tuple(_request(source, i, item) for i, item in enumerate(top.items('requests'))),
+        switches=tuple(switches), random=batch, start=start, source=source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f'{path}: cannot read the scenario file: {exc.strerror}') from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: not valid YAML: {exc}') from exc
+    return parse_scenario(data, source=str(path), name=path.stem)
+
+
+def check_against_track(scenario: Scenario, track: Track) -> None:
+    """Refuse a scenario that names a house the track does not have."""
+    for i, r in enumerate(scenario.requests):
+        if r.house not in track.houses:
+            known = ', '.join(str(h) for h in track.houses)
+            raise ScenarioError(f'{scenario.source}: requests[{i}].house: track '
+                                f'{track.name!r} has no house {r.house} (houses: {known})')
+
+
+class ScenarioRunner:
+    """Feeds a scenario's timed events to a world and says when the run ends."""
+
+    def __init__(self, scenario: Scenario, world: World) -> None:
+        self.scenario = scenario
+        self.world = world
+        world.expected_scenario_requests = scenario.total_requests
+        due: list[tuple[float, int, Any]] = []
+        for r in scenario.requests:
+            due.append((r.at, len(due), r))
+        for s in scenario.switches:
+            due.append((s.at, len(due), s))
+        if scenario.random is not None:
+            gen = RandomRequests(world.track.houses, scenario.random.seed)
+            for i in range(scenario.random.count):
+                at = scenario.random.start + i * scenario.random.period
+                due.append((at, len(due), gen.draw()))
+        self._due = sorted(due, key=lambda item: (item[0], item[1]))
+        self._next = 0
+
+    @property
+    def issued_all(self) -> bool:
+        return self._next == len(self._due)
+
+    def apply_due(self, now: float) -> None:
+        """Apply every event due at or before ``now`` (the world's clock is ``now``)."""
+        w = self.world
+        while self._next < len(self._due) and self._due[self._next][0] <= now + DUE_TOLERANCE_S:
+            item = self._due[self._next][2]
+            self._next += 1
+            if isinstance(item, Request):
+                x, y = item.location if item.location else (0.0, 0.0)
+                w.add_request(item.house, item.delivery_time, item.deadline, x, y,
+                              topic='', source=FROM_SCENARIO)
+            elif isinstance(item, Switch):
+                w.set_algorithm(item.algorithm)
+            else:
+                house, delivery_time, slack = item
+                w.add_request(house, delivery_time, w.time + slack, topic='',
+                              source=FROM_SCENARIO)
+
+    def ended(self, now: float) -> str | None:
+        """Why the run ends at ``now``, or None while it goes on."""
+        if self.scenario.all_delivered and self.issued_all and self.world.complete:
+            return 'all delivered'
+        if now >= self.scenario.max_time - DUE_TOLERANCE_S:
+            return f'max_time {self.scenario.max_time:g} s reached'
+        return None

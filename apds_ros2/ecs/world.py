@@ -1,0 +1,459 @@
+"""The ECS world: the vehicle, the package queue, the rules, and the judge. Pure: no ROS, no I/O,
+no clock reads; the node (``apds_ros2.ecs.node``) feeds it inputs and tells it the time.
+
+Frame and units: feet and radians in the screen frame (origin top-left, x right, y down).
+The course simulator takes x/y velocities directly, so the kinematics are exactly
+``x += vx*dt, y += vy*dt, theta += omega*dt``; a commanded velocity holds until replaced.
+
+Every rule returns a ``Decision`` and every decision becomes an ``Event`` (docs/simulator.md
+lists the rules and why each exists). The judge keeps, per package, when it arrived, was picked
+up and dropped off; the pose trace every control step; and how far and how long the vehicle
+was off the track.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import random
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from apds_ros2 import constants as c
+from apds_ros2.track.geometry import Track
+
+# Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*).
+ARRIVED = 'arrived'
+PICKED_UP = 'picked_up'
+DELIVERED = 'delivered'
+REFUSED = 'refused'
+OFF_TRACK = 'off_track'
+BACK_ON_TRACK = 'back_on_track'
+ALGORITHM = 'algorithm'
+LOCKSTEP_DROPPED = 'lockstep_dropped'   # a lockstep member was dropped (node-level)
+
+# Where a package came from (Package.source).
+FROM_SCENARIO = 'scenario'
+FROM_TOPIC = 'topic'
+FROM_SERVICE = 'service'
+FROM_BUTTON = 'button'
+
+DEFAULT_SUBSTEPS = 10
+DEFAULT_OFF_TRACK_LIMIT_FT = 2 * c.EPSILON_2_FT
+STILL_TOLERANCE_S = 1e-6
+RESULTS_DECIMALS = 6
+
+# The Add to Q generator's ranges (integers, like Table 1's numbers).
+RANDOM_DELIVERY_TIME_S = (1, 6)
+RANDOM_SLACK_S = (100, 1500)     # deadline = arrival + slack
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The answer of a rule: accepted, or refused with a reason a person can act on."""
+
+    accepted: bool
+    reason: str = ''
+    package_id: int = 0
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the world decided or observed, at a simulation time."""
+
+    time: float
+    kind: str
+    package_id: int = 0
+    topic: str = ''
+    reason: str = ''
+    detail: str = ''
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class Package:
+    """One package's record: the request and what became of it."""
+
+    id: int
+    house: int
+    location_x: float
+    location_y: float
+    delivery_time: float
+    deadline: float
+    arrival: float
+    source: str = FROM_TOPIC
+    picked_up: float | None = None
+    dropped_off: float | None = None
+    algorithm: str | None = None        # the algorithm in force when it was picked up
+
+    @property
+    def lateness(self) -> float | None:
+        """Drop-off minus deadline (negative: early); None while not delivered."""
+        return None if self.dropped_off is None else self.dropped_off - self.deadline
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out['lateness'] = self.lateness
+        return out
+
+
+def metrics(packages: Iterable[Package]) -> dict[str, Any]:
+    """The course's two metrics over a set of records.
+
+    ``max_lateness`` = max over delivered packages of (drop-off - deadline);
+    ``makespan`` = latest drop-off - earliest arrival (over every package requested), the
+    spec's total completion time. Both None while nothing is delivered.
+    """
+    packages = list(packages)
+    delivered = [p for p in packages if p.dropped_off is not None]
+    earliest = min((p.arrival for p in packages), default=None)
+    latest = max((p.dropped_off for p in delivered), default=None)
+    return {
+        'requested': len(packages),
+        'delivered': len(delivered),
+        'max_lateness': max((p.lateness for p in delivered), default=None),
+        'earliest_arrival': earliest,
+        'latest_drop_off': latest,
+        'makespan': None if latest is None else latest - earliest,
+    }
+
+
+class RandomRequests:
+    """The Add to Q button: a seeded stream of random packages.
+
+    House uniform among the track's houses; delivery_time a uniform integer 1..6 s; deadline =
+    arrival + a uniform integer 100..1500 s. ``draw()`` returns (house, delivery_time, slack).
+    """
+
+    def __init__(self, houses: Iterable[int], seed: int) -> None:
+        self._houses = sorted(houses)
+        if not self._houses:
+            raise ValueError('the track has no houses to send packages to')
+        self._rng = random.Random(seed)
+
+    def draw(self) -> tuple[int, float, float]:
+        house = self._rng.choice(self._houses)
+        delivery_time = float(self._rng.randint(*RANDOM_DELIVERY_TIME_S))
+        slack = float(self._rng.randint(*RANDOM_SLACK_S))
+        return house, delivery_time, slack
+
+
+def _finite(*values: float) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+class World:
+    """The simulated world of one run; see the module docstring."""
+
+    def __init__(self, track: Track, *, algorithm: str = c.FCFS,
+                 substeps: int = DEFAULT_SUBSTEPS,
+                 off_track_limit: float = DEFAULT_OFF_TRACK_LIMIT_FT,
+                 pose: tuple[float, float, float] | None = None,
+                 arrival_radius: float = c.ARRIVAL_RADIUS_FT) -> None:
+        if algorithm not in c.ALGORITHMS:
+            raise ValueError(f'algorithm must be one of {c.ALGORITHMS}, got {algorithm!r}')
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ValueError(f'substeps must be an integer >= 1, got {substeps!r}')
+        if not (_finite(off_track_limit) and off_track_limit > 0):
+            raise ValueError(f'off_track_limit must be > 0 ft, got {off_track_limit!r}')
+        self.track = track
+        self.algorithm = algorithm
+        self.substeps = substeps
+        self.off_track_limit = float(off_track_limit)
+        self.arrival_radius = float(arrival_radius)
+        x, y, theta = pose if pose is not None else (
+            track.pickup.x, track.pickup.y, track.start_heading)
+        if not _finite(x, y, theta):
+            raise ValueError(f'start pose must be finite, got {(x, y, theta)!r}')
+        self.x, self.y, self.theta = float(x), float(y), float(theta)
+        self.vx = self.vy = self.omega = 0.0
+        self.time = 0.0
+        self._hint: int | None = None
+        self.e = self._displacement()
+        # Start of the current unbroken interval of standing still (set when an interval is
+        # integrated with all velocities zero, cleared when one is integrated moving).
+        self._still_since: float | None = None
+        self.packages: dict[int, Package] = {}
+        self._next_id = 1
+        self.carried: int | None = None
+        self.queue_version = 0           # bumps on every change of the queue
+        self.expected_scenario_requests = 0
+        self.events: list[Event] = []
+        self._pending: list[Event] = []
+        self.trace: list[tuple[float, float, float, float, float]] = []
+        self.max_abs_e = 0.0
+        self.time_beyond_limit = 0.0
+        self.time_beyond_half_width = 0.0
+        self._off_track = False
+        self._judge(0.0, self.e, 0.0)
+        self._sample()
+        # Where the labelled point of each house sits off the centreline: a request location
+        # may be as far off the track as the larger of that and the half-width.
+        self._house_off = {h: math.hypot(p.x - p.stop_x, p.y - p.stop_y)
+                           for h, p in track.houses.items()}
+
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def queue(self) -> list[Package]:
+        """Requested and not delivered, in arrival (id) order, the carried one included."""
+        return [p for p in self.packages.values() if p.dropped_off is None]
+
+    @property
+    def complete(self) -> bool:
+        """Every scenario request was made and delivered."""
+        ours = [p for p in self.packages.values() if p.source == FROM_SCENARIO]
+        return (len(ours) == self.expected_scenario_requests
+                and all(p.dropped_off is not None for p in ours))
+
+    @property
+    def moving(self) -> bool:
+        return self.vx != 0.0 or self.vy != 0.0 or self.omega != 0.0
+
+    def stood_still(self) -> float:
+        """Seconds the vehicle has stood still (zero velocities) with its current load."""
+        if self._still_since is None:
+            return 0.0
+        since = self._still_since
+        if self.carried is not None:
+            since = max(since, self.packages[self.carried].picked_up)
+        return self.time - since
+
+    def drain_events(self) -> list[Event]:
+        """Events decided since the last drain, oldest first (for publishing)."""
+        out, self._pending = self._pending, []
+        return out
+
+    # --- kinematics ------------------------------------------------------------------------
+    def set_velocity(self, vx: float | None = None, vy: float | None = None,
+                     omega: float | None = None, *, topic: str = '') -> Decision:
+        """Replace some commanded velocities (ft/s, ft/s, rad/s); the others hold."""
+        given = {k: v for k, v in (('vx', vx), ('vy', vy), ('omega', omega)) if v is not None}
+        bad = {k: v for k, v in given.items() if not _finite(v)}
+        if bad:
+            return self._refuse(topic, 0, f'velocity must be finite, got {bad}')
+        for k, v in given.items():
+            setattr(self, k, float(v))
+        return Decision(True)
+
+    def advance(self, dt: float, now: float | None = None) -> None:
+        """Integrate one control step of ``dt`` s in fixed substeps; the clock becomes ``now``
+        (default time + dt: the node passes k*step so that time never accumulates error)."""
+        if not (_finite(dt) and dt > 0):
+            raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
+        t0 = self.time
+        end = t0 + dt if now is None else float(now)
+        if self.moving:
+            self._still_since = None
+            h = dt / self.substeps
+            for i in range(1, self.substeps + 1):
+                self.x += self.vx * h
+                self.y += self.vy * h
+                self.theta += self.omega * h
+                self.e = self._displacement()
+                self._judge(end if i == self.substeps else t0 + i * h, self.e, h)
+        else:
+            if self._still_since is None:
+                self._still_since = t0
+            self._judge(end, self.e, dt)
+        self.time = end
+        self._sample()
+
+    def _displacement(self) -> float:
+        e, p = self.track.locate(self.x, self.y, self.theta, self._hint)
+        self._hint = p.segment
+        return e
+
+    def _sample(self) -> None:
+        self.trace.append((self.time, self.x, self.y, self.theta, self.e))
+
+    def _judge(self, t: float, e: float, h: float) -> None:
+        a = abs(e)
+        self.max_abs_e = max(self.max_abs_e, a)
+        if a > self.off_track_limit:
+            self.time_beyond_limit += h
+        if a > self.track.half_width:
+            self.time_beyond_half_width += h
+        if a > self.off_track_limit and not self._off_track:
+            self._off_track = True
+            self._event(OFF_TRACK, time=t, detail=f'e = {e:.3f} ft',
+                        reason=f'|e| > off-track limit {self.off_track_limit:g} ft')
+        elif a <= self.off_track_limit and self._off_track:
+            self._off_track = False
+            self._event(BACK_ON_TRACK, time=t, detail=f'e = {e:.3f} ft')
+
+    # --- rules -----------------------------------------------------------------------------
+    def add_request(self, house: int, delivery_time: float, deadline: float,
+                    location_x: float = 0.0, location_y: float = 0.0, *,
+                    topic: str = c.ADD_REQUEST, source: str = FROM_TOPIC) -> Decision:
+        """A new package; its id is assigned here and its arrival is now."""
+        if not (_finite(delivery_time) and delivery_time >= 0):
+            return self._refuse(topic, 0, f'delivery_time must be a finite number of seconds '
+                                          f'>= 0, got {delivery_time!r}')
+        if not _finite(deadline):
+            return self._refuse(topic, 0, f'deadline must be a finite time in seconds, '
+                                          f'got {deadline!r}')
+        place = self.track.houses.get(house)
+        if place is None:
+            known = ', '.join(str(h) for h in self.track.houses)
+            return self._refuse(topic, 0, f'unknown house_number {house} (houses: {known})')
+        if not _finite(location_x, location_y):
+            return self._refuse(topic, 0, f'location must be finite, got '
+                                          f'({location_x!r}, {location_y!r})')
+        if location_x == 0.0 and location_y == 0.0:
+            location_x, location_y = place.x, place.y
+        d = math.hypot(location_x - place.x, location_y - place.y)
+        if d > self.arrival_radius:
+            return self._refuse(topic, 0, f'location ({location_x:g}, {location_y:g}) is '
+                                          f'{d:.1f} ft from house {house} at ({place.x:g}, '
+                                          f'{place.y:g}); the limit is {self.arrival_radius:g} ft')
+        p = self.track.project(location_x, location_y)
+        off = math.hypot(location_x - p.x, location_y - p.y)
+        allowed = max(self.track.half_width, self._house_off[house])
+        if off > allowed + 1e-9:
+            return self._refuse(topic, 0, f'location ({location_x:g}, {location_y:g}) is off '
+                                          f'the track: {off:.1f} ft from its centreline, the '
+                                          f'limit is {allowed:.1f} ft')
+        pid = self._next_id
+        self._next_id += 1
+        self.packages[pid] = Package(
+            id=pid, house=int(house), location_x=float(location_x), location_y=float(location_y),
+            delivery_time=float(delivery_time), deadline=float(deadline), arrival=self.time,
+            source=source)
+        self.queue_version += 1
+        self._event(ARRIVED, package_id=pid, topic=topic,
+                    detail=f'house {house}, delivery_time {delivery_time:g} s, '
+                           f'deadline {deadline:g} s, from {source}')
+        return Decision(True, package_id=pid)
+
+    def add_random(self, generator: RandomRequests, *, topic: str = c.ADD_RANDOM,
+                   source: str = FROM_BUTTON) -> Decision:
+        """The Add to Q button: one package from ``generator``, deadline = now + slack."""
+        house, delivery_time, slack = generator.draw()
+        return self.add_request(house, delivery_time, self.time + slack,
+                                topic=topic, source=source)
+
+    def pickup(self, package_id: int, *, topic: str = c.PICKUP) -> Decision:
+        """Load a package at the pickup station."""
+        p = self.packages.get(package_id)
+        if p is None or p.dropped_off is not None:
+            return self._refuse(topic, package_id, f'package {package_id} is not in the queue')
+        if self.carried == package_id:
+            return self._refuse(topic, package_id, f'package {package_id} is already on the AGV')
+        if p.picked_up is not None:
+            return self._refuse(topic, package_id,
+                                f'package {package_id} was already picked up at {p.picked_up:g} s')
+        if self.carried is not None:
+            return self._refuse(topic, package_id,
+                                f'the AGV already carries package {self.carried}')
+        station = self.track.pickup
+        d = math.hypot(self.x - station.x, self.y - station.y)
+        if d > self.arrival_radius:
+            return self._refuse(topic, package_id,
+                                f'the AGV is {d:.1f} ft from the pickup station at '
+                                f'({station.x:g}, {station.y:g}); the limit is '
+                                f'{self.arrival_radius:g} ft')
+        p.picked_up = self.time
+        p.algorithm = self.algorithm
+        self.carried = package_id
+        self.queue_version += 1
+        self._event(PICKED_UP, package_id=package_id, topic=topic,
+                    detail=f'house {p.house}, under {self.algorithm}')
+        return Decision(True, package_id=package_id)
+
+    def deliver(self, package_id: int, *, topic: str = c.DELIVERED) -> Decision:
+        """Drop the carried package off at its house; it leaves the queue."""
+        if self.carried != package_id:
+            load = 'nothing' if self.carried is None else f'package {self.carried}'
+            return self._refuse(topic, package_id,
+                                f'package {package_id} is not on the AGV (it carries {load})')
+        p = self.packages[package_id]
+        house = self.track.houses[p.house]
+        d = math.hypot(self.x - house.x, self.y - house.y)
+        if d > self.arrival_radius:
+            return self._refuse(topic, package_id,
+                                f'the AGV is {d:.1f} ft from house {p.house} at ({house.x:g}, '
+                                f'{house.y:g}); the limit is {self.arrival_radius:g} ft')
+        stood = self.stood_still()
+        if stood + STILL_TOLERANCE_S < p.delivery_time:
+            return self._refuse(topic, package_id,
+                                f'the AGV has stood still at house {p.house} for {stood:.2f} s '
+                                f'of the package\'s delivery_time {p.delivery_time:g} s')
+        p.dropped_off = self.time
+        self.carried = None
+        self.queue_version += 1
+        self._event(DELIVERED, package_id=package_id, topic=topic,
+                    detail=f'house {p.house}, lateness {p.lateness:+.1f} s')
+        return Decision(True, package_id=package_id)
+
+    def set_algorithm(self, name: str, *, topic: str = '') -> Decision:
+        """Switch the scheduling algorithm the APDS is told to use."""
+        if name not in c.ALGORITHMS:
+            return self._refuse(topic, 0, f'unknown algorithm {name!r} (one of '
+                                          f'{", ".join(c.ALGORITHMS)})')
+        unchanged = name == self.algorithm
+        self.algorithm = name
+        self._event(ALGORITHM, topic=topic, detail=f'{name} (unchanged)' if unchanged else name)
+        return Decision(True)
+
+    def record_event(self, kind: str, *, topic: str = '', reason: str = '',
+                     detail: str = '') -> Event:
+        """An event decided outside the world's rules (e.g. a lockstep member dropped)."""
+        return self._event(kind, topic=topic, reason=reason, detail=detail)
+
+    def _refuse(self, topic: str, package_id: int, reason: str) -> Decision:
+        self._event(REFUSED, package_id=package_id, topic=topic, reason=reason)
+        return Decision(False, reason=reason, package_id=package_id)
+
+    def _event(self, kind: str, *, time: float | None = None, package_id: int = 0,
+               topic: str = '', reason: str = '', detail: str = '') -> Event:
+        ev = Event(time=self.time if time is None else time, kind=kind, package_id=package_id,
+                   topic=topic, reason=reason, detail=detail)
+        self.events.append(ev)
+        self._pending.append(ev)
+        return ev
+
+    # --- the judge -------------------------------------------------------------------------
+    def results(self) -> dict[str, Any]:
+        """Everything the judge recorded (format in docs/simulator.md)."""
+        packages = list(self.packages.values())
+        return {
+            **metrics(packages),
+            'complete': self.complete,
+            'time': self.time,
+            'algorithm': self.algorithm,
+            'packages': [p.as_dict() for p in packages],
+            'displacement': {
+                'max_abs': self.max_abs_e,
+                'off_track_limit': self.off_track_limit,
+                'half_width': self.track.half_width,
+                'time_beyond_limit': self.time_beyond_limit,
+                'time_beyond_half_width': self.time_beyond_half_width,
+                'off_track_events': sum(e.kind == OFF_TRACK for e in self.events),
+            },
+            'refusals': sum(e.kind == REFUSED for e in self.events),
+            'events': [e.as_dict() for e in self.events],
+            'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
+            'trace': [list(row) for row in self.trace],
+        }
+
+
+def rounded(value: Any, decimals: int = RESULTS_DECIMALS) -> Any:
+    """Floats rounded (non-finite -> None, -0.0 -> 0.0) throughout a JSON-able structure."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return None
+        return round(value, decimals) + 0.0
+    if isinstance(value, dict):
+        return {k: rounded(v, decimals) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v, decimals) for v in value]
+    return value
+
+
+def results_json(results: dict[str, Any]) -> str:
+    """The results as stable text: the same run gives the same bytes."""
+    return json.dumps(rounded(results), sort_keys=True, indent=1) + '\n'

@@ -1,0 +1,19 @@
+# Parameters of the ECS simulator node (apds_ros2.ecs.node, docs/simulator.md).
+# Use: ecs_sim --ros-args --params-file config/ecs_sim.yaml
+# The values here are the node's defaults; test/test_ecs_config.py keeps the two in step.
+ecs_sim:
+  ros__parameters:
+    track_file: ''            # '' = the course track, apds_ros2/data/course_track.yaml
+    scenario_file: ''         # '' = Table 1, apds_ros2/data/scenarios/table1.yaml
+    algorithm: ''             # FCFS | EDF | '' = the scenario's
+    mode: lockstep            # lockstep | realtime
+    real_time_factor: 2.0     # realtime: sim seconds per wall second (the course: 2.0)
+    step: 0.1                 # sim seconds per control step (one /time message)
+    physics_substeps: 10      # integration substeps per control step
+    request_period: 1.0       # sim seconds between periodic /request messages
+    off_track_limit: 20.0     # ft, |e| beyond it is an off-track event (2 * epsilon_2)
+    lockstep_participants: [agv, ss_fcfs, ss_edf, ds, apds_lifecycle_manager]
+    lockstep_ack_timeout: 10.0  # wall seconds before a silent member is dropped
+    results_file: ''          # '' = write none
+    stop_at_end: true
+    seed: 0                   # the Add to Q generator's seed
