@@ -9,6 +9,7 @@ transition and the log says what went wrong.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -59,13 +60,28 @@ def guarded(method: Transition) -> Transition:
     return wrapper
 
 
+EXECUTOR_ENV = 'APDS_EXECUTOR'   # 'events' (default) or 'single'
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """The executor the project uses: rclpy.experimental.EventsExecutor, ~4x faster than
+    SingleThreadedExecutor here (bench/), or the latter with kind 'single'."""
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    if kind == 'single':
+        return SingleThreadedExecutor()
+    if kind != 'events':
+        raise ValueError(f"{EXECUTOR_ENV} must be 'events' or 'single', not {kind!r}")
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """The standard main(): init, spin one node, always destroy it, quiet on Ctrl-C."""
     rclpy.init(args=args)
     node = None
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -58,6 +58,7 @@ class AgvNode(LifecycleNode):
         self._state = m.initial_state()
         self._sense = {'x': 0.0, 'y': 0.0, 'theta': 0.0, 'e': 0.0}
         self._event: str | None = None
+        self._sent: dict[str, float] = {}   # the velocity components last sent
         self._last_seq: int | None = None
         self._gate: LockstepParticipant | None = None
         self._pubs: dict[str, object] = {}
@@ -87,6 +88,7 @@ class AgvNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._sent = {}
         self.get_logger().info('active: driving on command')
         return super().on_activate(state)
 
@@ -96,6 +98,7 @@ class AgvNode(LifecycleNode):
         if self._gate is not None:
             for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
                 self._gate.publish(self._pubs[topic], Float64(data=0.0))
+                self._sent[topic] = 0.0
         return super().on_deactivate(state)
 
     @guarded
@@ -145,9 +148,13 @@ class AgvNode(LifecycleNode):
         before = self._state.mode
         self._state, out = self._react(self._state, inp, self._params)
         gate = self._gate
-        gate.publish(self._pubs[c.X_VELOCITY], Float64(data=out.x_velocity))
-        gate.publish(self._pubs[c.Y_VELOCITY], Float64(data=out.y_velocity))
-        gate.publish(self._pubs[c.ANGULAR_VELOCITY], Float64(data=out.angular_velocity))
+        # The ECS holds the last command until the next, as the course simulator does: send a
+        # component only when it changes (in straight and at a stop, nothing changes).
+        for topic, value in ((c.X_VELOCITY, out.x_velocity), (c.Y_VELOCITY, out.y_velocity),
+                             (c.ANGULAR_VELOCITY, out.angular_velocity)):
+            if self._sent.get(topic) != value:
+                self._sent[topic] = value
+                gate.publish(self._pubs[topic], Float64(data=value))
         if self._state.mode is not before:   # watchers want changes, not 10 Hz repeats
             gate.publish(self._pubs[c.AGV_STATE], AgvState(
                 state=self._state.mode.value, x_velocity=out.x_velocity,

@@ -52,6 +52,8 @@ class LockstepParticipant:
         self._delivered: dict[str, int] = {}
         self._offset: dict[str, int] = {}
         self._published: dict[str, int] = {}
+        self._topics: dict[int, str] = {}        # id(publisher) -> its topic, cached
+        self._ack = LockstepAck(node=node.get_fully_qualified_name())
         self._pending: LockstepTick | None = None
         self._pending_counts: dict[str, int] = {}
         self._held_step: int | None = None
@@ -104,7 +106,9 @@ class LockstepParticipant:
         if isinstance(publisher, LifecyclePublisher) and not publisher.is_activated:
             return
         publisher.publish(msg)
-        topic = publisher.topic_name
+        topic = self._topics.get(id(publisher))
+        if topic is None:
+            topic = self._topics[id(publisher)] = publisher.topic_name
         self._published[topic] = self._published.get(topic, 0) + 1
 
     def join(self) -> None:
@@ -211,10 +215,9 @@ class LockstepParticipant:
             callback(buf.popleft())
 
     def _send(self, kind: int, step: int) -> None:
-        ack = LockstepAck(kind=kind, node=self._node.get_fully_qualified_name(),
-                          step=max(0, step))
+        ack = self._ack            # one message reused: publish() serialises it at once
+        ack.kind, ack.step = kind, max(0, step)
         ack.topics = sorted(self._published)
         ack.counts = [self._published[t] for t in ack.topics]
-        if kind == LockstepAck.KIND_JOIN:
-            ack.subscribed = sorted(self._gated)
+        ack.subscribed = sorted(self._gated) if kind == LockstepAck.KIND_JOIN else []
         self._ack_pub.publish(ack)

@@ -242,8 +242,17 @@ def build_track(name: str, points: Any, width: float, pickup: tuple[float, float
 
 
 def load_track(path: str | Path) -> Track:
-    """Load a track file (format in docs/track.md)."""
-    data = yaml.safe_load(Path(path).read_text())
+    """Load a track file (format in docs/track.md); a file read before is not parsed again
+    while it is unchanged (a Track is immutable)."""
+    p = Path(path).resolve()
+    stat = p.stat()
+    return _load_track(p, stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_track(path: Path, mtime_ns: int, size: int) -> Track:
+    loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+    data = yaml.load(path.read_text(), Loader=loader)   # a safe loader, C if available
     if not isinstance(data, dict):
         raise ValueError(f'{path}: a track file is a mapping')
     try:
