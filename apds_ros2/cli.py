@@ -112,6 +112,10 @@ def demo(argv: Sequence[str]) -> int:
     p.add_argument('--algorithms', default='FCFS,EDF',
                    help='comma-separated algorithms to run, in order (default FCFS,EDF)')
     p.add_argument('--out', default='out/demo', help='report folder (default out/demo)')
+    p.add_argument('--optimum', choices=('table', 'exact', 'none'), default='table',
+                   help='the optimal schedule beside FCFS and EDF (docs/scheduling.md): on the '
+                        "measured service-time table ('table', default, instant) or leg by leg "
+                        "through the machines ('exact', ~1 min for Table 1, the true optimum)")
     p.add_argument('--no-plots', action='store_true',
                    help='skip the pictures (plots and diagram); the tables and graph.json are '
                         'still written')
@@ -156,8 +160,16 @@ def demo(argv: Sequence[str]) -> int:
              'no diagram')
     elif not capture.complete:
         _say(f'graph: captured without {", ".join(missing(capture.graph))}')
+    from apds_ros2.agv.machine import AgvParams
+    from apds_ros2.offline import OfflineOptions
     from apds_ros2.report.build import write_report
-    written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph)
+    optimum = args.optimum
+    if optimum == 'table' and args.controller != 'spec':
+        optimum = 'exact'     # the table was measured with the spec's controller
+    offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
+                             agv=AgvParams(turn_clock=args.turn_clock))
+    written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
+                           optimum=optimum, offline_options=offline)
     _say('')
     _say(table.text(by_alg, algorithms).rstrip())
     latest = [(r['latest_drop_off'], alg) for alg, r in by_alg.items()
@@ -165,9 +177,13 @@ def demo(argv: Sequence[str]) -> int:
     if latest:
         t, alg = max(latest)
         _say(f'latest drop-off: {t:.1f} s ({alg})')
-    best = json.loads((out / 'results.json').read_text()).get('optimal', {}).get('OPTIMAL')
+    optimal = json.loads((out / 'results.json').read_text()).get('optimal', {})
+    best = optimal.get('OPTIMAL')
     if isinstance(best, dict) and isinstance(best.get('simulated'), dict):
-        _say(f'optimum (report.md): order {best.get("order")}, max lateness '
+        note = (' (approximate: --optimum exact for the true optimum)'
+                if optimum == 'table' else '')
+        _say(f'optimum on the {optimal.get("model")} model{note}, replayed in the simulator: '
+             f'order {best.get("order")}, max lateness '
              f'{best["simulated"].get("max_lateness")} s, makespan '
              f'{best["simulated"].get("makespan")} s')
     _say('')

@@ -36,17 +36,27 @@ def summary(results: Mapping[str, Any]) -> dict[str, Any]:
 
 # --- the optimum (another module's job; used when it is there) -------------------------------
 
-def optimal_comparison(by_algorithm: Mapping[str, Mapping[str, Any]]) -> dict[str, Any] | None:
-    """HOOK: ``apds_ros2.report.optimal.compare(by_algorithm)`` (the optimal schedule vs FCFS
-    and EDF) when that module exists and every run completed, else None; report.md and
-    results.json ('optimal') show the dict it returns."""
-    if not by_algorithm or not all(r.get('complete') for r in by_algorithm.values()):
-        return None         # the optimum of a workload some run did not finish is not defined
-    try:
-        from apds_ros2.report.optimal import compare
-    except ImportError:
+OPTIMUM_MODELS = ('table', 'exact', 'none')
+
+
+def optimal_comparison(by_algorithm: Mapping[str, Mapping[str, Any]], model: str = 'table',
+                       options: Any = None) -> dict[str, Any] | None:
+    """``apds_ros2.report.optimal.compare``: the optimal schedule vs FCFS and EDF, on the
+    measured service-time table (``model='table'``: instant, approximate) or on the exact
+    leg-by-leg model (``'exact'``: ~1 min for Table 1); None for ``'none'`` or when a run
+    did not complete (the optimum of an unfinished workload is not defined). The optimum's
+    order is always replayed through the composition, so its simulated figures are real.
+    ``options``: the OfflineOptions the runs were made with (controller, turn clock)."""
+    if model not in OPTIMUM_MODELS:
+        raise ValueError(f'optimum model must be one of {OPTIMUM_MODELS}, not {model!r}')
+    if model == 'none' or not by_algorithm or not all(
+            r.get('complete') for r in by_algorithm.values()):
         return None
-    return compare(by_algorithm)
+    from apds_ros2.report import service
+    from apds_ros2.report.optimal import compare
+    if model == 'table':
+        return compare(dict(by_algorithm), model=service.calibrated_model(), options=options)
+    return compare(dict(by_algorithm), options=options)
 
 
 def optimal_markdown(optimal: Mapping[str, Any]) -> str:
@@ -223,8 +233,12 @@ def report_markdown(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
 # --- the folder ----------------------------------------------------------------------------
 
 def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
-                 plots: bool = True, graph: Mapping[str, Any] | None = None) -> list[Path]:
+                 plots: bool = True, graph: Mapping[str, Any] | None = None,
+                 optimum: str = 'table', offline_options: Any = None) -> list[Path]:
     """Write the report files into ``out``; returns their paths.
+
+    ``optimum``/``offline_options``: how the optimal schedule is computed
+    (``optimal_comparison``).
 
     ``graph`` is the captured ROS graph (``apds_ros2.report.graph``); it is saved as
     graph.json and drawn as diagram.svg/png. Without one, a graph.json already in ``out`` is
@@ -234,7 +248,7 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     doc: dict[str, Any] = {alg: summary(r) for alg, r in by_algorithm.items()}
-    optimal = optimal_comparison(by_algorithm)
+    optimal = optimal_comparison(by_algorithm, optimum, offline_options)
     if optimal is not None:
         doc['optimal'] = optimal
     (out / 'results.json').write_text(json.dumps(rounded(doc), indent=1, sort_keys=True) + '\n')
