@@ -16,7 +16,7 @@ setup(
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
         (f'share/{PACKAGE}/launch', glob('launch/*.py')),
     ],
-    package_data={PACKAGE: ['data/*.yaml', 'data/scenarios/*.yaml']},
+    package_data={PACKAGE: ['data/*.yaml', 'data/scenarios/*.yaml', 'shim/web/*']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='APDS maintainers',

@@ -71,3 +71,11 @@ STRAIGHT_SPEED_FTPS: Final = 30.0
 TURN_RATE_RADPS: Final = 3.141592653589793 / 16.0
 CONTROL_PERIOD_S: Final = 0.1                    # one /time reading = 0.1 s of sim time
 COURSE_REAL_TIME_FACTOR: Final = 2.0
+
+# --- ros_shim: the course's HTTP protocol (apds_ros2/shim, apds_ros2/bridge) ---------------
+SHIM_NODE: Final = 'ros_shim_server'       # the simulator's HTTP endpoint and web page
+SHIM_HOST: Final = '127.0.0.1'             # bind address: this machine only, unless asked
+SHIM_PORT: Final = 3000                    # where course programs look for the simulator
+SHIM_URL: Final = 'http://localhost:3000'  # the bridge's default simulator
+RESET: Final = '/ecs/reset'                # std_srvs/Trigger: the Reset button
+SECOND_DOMAIN_OFFSET: Final = 100          # tests needing a 2nd DDS domain use ROS_DOMAIN_ID+100

@@ -22,6 +22,11 @@ START=$(date +%s)
 # A short digest of the named files and folders (missing ones count as empty).
 hash_of() { find "$@" -type f 2>/dev/null | LC_ALL=C sort | xargs -r cat | sha256sum | cut -c1-16; }
 
+# --- 0. system packages (headless Chromium for the web page's browser test) ----------------
+if [ -z "${APDS_SKIP_SYSTEM_PACKAGES:-}" ]; then
+  bash "$ROOT/scripts/system_packages.sh" || say "0/3 system packages: not installed; the browser test will fail (see above)"
+fi
+
 if [ -n "${ROS_DISTRO:-}" ] && [ -d "/opt/ros/${ROS_DISTRO}" ] && [ -z "${APDS_FORCE_VENV:-}" ]; then
   say "1/3 venv: using the system ROS 2 ${ROS_DISTRO} at /opt/ros/${ROS_DISTRO} (no PyPI)"
   say "2/3 cmake: nothing to fix for a system install"

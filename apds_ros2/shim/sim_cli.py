@@ -1,0 +1,188 @@
+"""``./apds sim``: the ECS simulator, its ros_shim HTTP endpoint and the web page, in one process.
+
+The course's own programs (either ros_shim version) connect to the endpoint unchanged; the
+project's APDS connects over ROS 2 (``./apds run --no-sim --mode realtime`` in the same
+ROS_DOMAIN_ID). Realtime mode only: an HTTP client cannot take part in lockstep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from apds_ros2 import constants as c
+
+# The course simulator's own behaviour: an empty queue that fills from Add to Q and
+# /addRequest, and a clock that never ends.
+INTERACTIVE: dict[str, Any] = {
+    'name': 'interactive',
+    'description': 'The course simulator: empty queue, Add to Q and /addRequest, no end.',
+    'algorithm': c.FCFS,
+    'end': {'all_delivered': False, 'max_time': 1e6},     # the scenario format's longest: 11.5 days
+    'requests': [],
+}
+
+
+def scenario_path(name: str, workdir: Path) -> str:
+    """A scenario file from a name: 'interactive', a shipped scenario's stem, or a path."""
+    if name == 'interactive':
+        path = workdir / 'interactive.yaml'
+        path.write_text(yaml.safe_dump(INTERACTIVE, sort_keys=False))
+        return str(path)
+    from apds_ros2.ecs.scenario import SCENARIO_DIR
+    shipped = SCENARIO_DIR / f'{name}.yaml'
+    if shipped.is_file():
+        return str(shipped)
+    if Path(name).is_file():
+        return str(Path(name).resolve())
+    known = ', '.join(sorted(q.stem for q in SCENARIO_DIR.glob('*.yaml')))
+    raise ValueError(f'--scenario {name!r}: neither a file nor a shipped scenario '
+                     f'(interactive, {known})')
+
+
+def parser(prog: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            'Run the ECS simulator with the course\'s ros_shim HTTP endpoint and a web page\n'
+            'like the course simulator\'s window, in one process, until Ctrl-C.\n\n'
+            'Course programs (ros_shim.py, either version) find it at http://localhost:3000\n'
+            '(GET / is their start-up probe). The project\'s APDS drives it over ROS 2 from\n'
+            'another shell in the same ROS_DOMAIN_ID:  ./apds run --no-sim --mode realtime'),
+        epilog=(
+            'endpoints:\n'
+            '  GET  /                      the topic table (topic -> type name)\n'
+            '  GET  /<topic>               latest value under every alias of its type\n'
+            '  POST /<topic>?<type>=<v>    publish (raw 3.5 / FCFS, or JSON {"id": 3})\n'
+            '  GET  /ui/                   the web page (track, AGV, queue, buttons)\n'
+            '\ndocs/course-compatibility.md has the protocol, the aliases and the limits.'))
+    p.add_argument('--host', default=c.SHIM_HOST,
+                   help=f'address to bind (default {c.SHIM_HOST}: this machine only; '
+                        '0.0.0.0 opens it to the network)')
+    p.add_argument('--port', type=int, default=c.SHIM_PORT,
+                   help=f'TCP port (default {c.SHIM_PORT}, where course programs look)')
+    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+                   help='simulated seconds per wall second (default 2.0, as the course)')
+    p.add_argument('--scenario', default='interactive',
+                   help="'interactive' (default: empty queue, no end, like the course "
+                        "simulator), a shipped scenario (table1, single, ...) or a YAML file")
+    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
+                   help="initial algorithm (default: the scenario's)")
+    p.add_argument('--seed', type=int, default=0, help='seed of the Add to Q generator')
+    p.add_argument('--results', default='',
+                   help='write the judge\'s results JSON here when the scenario ends')
+    p.add_argument('--executor', choices=('events', 'single'), default='events',
+                   help="rclpy executor: 'events' (EventsExecutor, default) or 'single'")
+    p.add_argument('--duration', type=float, default=math.inf,
+                   help='stop by itself after this many wall seconds (default: run until '
+                        'Ctrl-C)')
+    return p
+
+
+def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
+    """Run the simulator + endpoint + page; 0 on a clean stop, 2 on a bad option."""
+    p = parser(prog)
+    args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not (math.isfinite(args.rtf) and args.rtf > 0):
+        p.error('--rtf must be a positive number')
+    if not 0 <= args.port <= 65535:
+        p.error('--port must be 0..65535')
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from apds_ros2.bringup import config_dir
+    from apds_ros2.ecs.node import EcsSimNode
+    from apds_ros2.shim.server import ShimServerNode
+
+    with tempfile.TemporaryDirectory(prefix='apds-sim-') as tmp:
+        try:
+            scenario = scenario_path(args.scenario, Path(tmp))
+        except ValueError as exc:
+            p.error(str(exc))
+        ros_args = ['--ros-args']
+        params = config_dir() / 'ecs_sim.yaml'
+        if params.is_file():
+            ros_args += ['--params-file', str(params)]
+        context = Context()
+        rclpy.init(args=[prog, *ros_args], context=context)
+        nodes: list[Any] = []
+        executor = None
+        try:
+            sim_params = {'mode': 'realtime', 'real_time_factor': float(args.rtf),
+                          'scenario_file': scenario, 'algorithm': args.algorithm,
+                          'results_file': args.results, 'seed': args.seed,
+                          'stop_at_end': False}
+            try:
+                nodes.append(EcsSimNode(context=context, parameter_overrides=[
+                    Parameter(k, value=v) for k, v in sim_params.items()]))
+                nodes.append(ShimServerNode(context=context, host=args.host, port=args.port))
+            except OSError as exc:
+                print(f'{prog}: cannot serve on {args.host}:{args.port}: {exc.strerror or exc}'
+                      f' (another simulator running? try --port)', file=sys.stderr)
+                return 2
+            except ValueError as exc:
+                print(f'{prog}: {exc}', file=sys.stderr)
+                return 2
+            sim, shim = nodes
+            if args.executor == 'events':
+                from rclpy.experimental import EventsExecutor
+                executor = EventsExecutor(context=context)
+            else:
+                executor = SingleThreadedExecutor(context=context)
+            for node in nodes:
+                executor.add_node(node)
+            _announce(args, shim, sim)
+            _spin(executor, shim, args.duration)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+            for node in reversed(nodes):
+                node.destroy_node()
+            if context.ok():
+                rclpy.shutdown(context=context)
+    print('stopped.', flush=True)
+    return 0
+
+
+def _announce(args: argparse.Namespace, shim: Any, sim: Any) -> None:
+    domain = os.environ.get('ROS_DOMAIN_ID', '0')
+    print(f'ECS simulator, realtime x{args.rtf:g}, scenario {sim.runner.scenario.name!r}, '
+          f'{sim.world.algorithm}', flush=True)
+    print(f'  ros_shim endpoint: {shim.url}   (course programs: ros_shim.py, either version)',
+          flush=True)
+    print(f'  web page:          {shim.url}ui/', flush=True)
+    print(f'  ROS 2:             ROS_DOMAIN_ID={domain}; the project\'s APDS: '
+          f'./apds run --no-sim --mode realtime', flush=True)
+    print('waiting for an APDS to drive the AGV... (Ctrl-C stops)', flush=True)
+
+
+def _spin(executor: Any, shim: Any, duration: float) -> None:
+    """Spin until Ctrl-C or ``duration``; say once when an APDS starts driving."""
+    from apds_ros2.shim.runtime import spin_until, stop_on_signals
+    announced = {'driving': False}
+
+    def watch() -> None:
+        if not announced['driving']:
+            v = shim.snapshot.ui_state()
+            if v['vx'] or v['vy'] or v['omega']:
+                announced['driving'] = True
+                print(f'an APDS is driving (t = {v["time"]:.1f} s)', flush=True)
+    with stop_on_signals() as stop:
+        spin_until(executor, stop, duration, every=watch)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
