@@ -77,13 +77,20 @@ class SchedulerMachine:
         serving = not self.agv_available and bool(self.dispatched)
         return SsMode.SERVING if serving else SsMode.IDLE
 
-    def react(self, inp: SsInputs) -> SsOutputs:
+    def observe(self, inp: SsInputs) -> tuple[list[Package], list[int]]:
+        """Take the inputs in without selecting (arrivals stamped, withdrawals dropped): what
+        an outgoing SS does with inputs it received but had no tick to react to before the
+        hand-over, so the snapshot carries them. Returns (arrived, withdrawn)."""
         arrived: list[Package] = []
         withdrawn: list[int] = []
         if inp.queue is not None:
             arrived, withdrawn = self._take_queue(inp.queue, inp.t)
         if inp.available is not None:
             self.agv_available = inp.available
+        return arrived, withdrawn
+
+    def react(self, inp: SsInputs) -> SsOutputs:
+        arrived, withdrawn = self.observe(inp)
         selected = None
         if self.agv_available and self.pending:
             selected = self.order.pop()
