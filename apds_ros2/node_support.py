@@ -18,6 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.task import Future
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -83,7 +84,11 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        # Not executor.spin(): rclpy 7.1's EventsExecutor.spin() fires no timer. Spinning
+        # until a future that never completes, a second at a time, does, and ends on Ctrl-C.
+        never = Future()
+        while rclpy.ok():
+            executor.spin_until_future_complete(never, timeout_sec=1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,0 +1,172 @@
+"""What the full graph costs the machine over the Table 1 run (lockstep): peak memory (the
+resident set's high-water mark, ru_maxrss) and CPU time (user + system), from ``os.wait4`` of
+each process, so that every thread (the executor's and Fast DDS's) and the whole life of the
+process (start-up to shut-down) counts.
+
+* in process: ``apds_bringup --algorithm A --executor E`` (every node and the simulator in one
+  process, as ./apds run), for E = events and single (single once, FCFS only: ~2.5 min);
+* one process per node (apds_ros2/multiproc.py), per process and summed: the 'timed-spin'
+  launcher on the EventsExecutor (the console scripts' mains with node_support.run_node's
+  spin fixed, see docs/performance.md), and the console scripts as shipped with
+  APDS_EXECUTOR=single (FCFS only) since the shipped default never reaches step 0;
+* a floor: ``python -c 'import rclpy; rclpy.init(); Node(...)'`` in one process, for what
+  the interpreter, rclpy and one DDS participant take before any of our code.
+
+CPU time is repeated (--repeats, default 3; best and median); peak RSS is the maximum seen.
+
+    python bench/bench_resources.py [--repeats 3] [--out out/bench] [--quick]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from apds_ros2 import constants as c
+from apds_ros2.bench_cli import (
+    ROOT,
+    bench_args,
+    ensure_domain,
+    figure,
+    figures_table,
+    markdown_table,
+    second_domain,
+    spread,
+    write_result,
+)
+from apds_ros2.multiproc import ProcessOptions, executable, run_processes
+
+COMMAND = './apds bench resources'
+FLOOR = ("import rclpy, time; from rclpy.node import Node; rclpy.init(); n = Node('floor'); "
+         "time.sleep(2.0); n.destroy_node(); rclpy.shutdown()")
+
+
+def waited(argv: list[str], env: dict | None = None) -> dict:
+    """Run argv to its end; its wall time, CPU time and peak RSS (os.wait4)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
+                                stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            log.seek(0)
+            raise RuntimeError(f'{argv[0]} exited {proc.returncode}: '
+                               f'{log.read()[-1500:].decode(errors="replace")}')
+    return {'wall': time.perf_counter() - t0, 'cpu_s': usage.ru_utime + usage.ru_stime,
+            'user_s': usage.ru_utime, 'system_s': usage.ru_stime,
+            'maxrss_mib': usage.ru_maxrss / 1024}
+
+
+def in_process(algorithm: str, executor: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        results = Path(tmp) / 'results.json'
+        out = waited([*executable('apds_bringup', 'apds_ros2.bringup'), '--algorithm', algorithm,
+                      '--executor', executor, '--results', str(results)])
+        r = json.loads(results.read_text())
+    out['sim_time'] = r['time']
+    return out
+
+
+_multi_domain: list[int] = []
+
+
+def multi(algorithm: str, launcher: str, executor: str) -> dict:
+    if not _multi_domain:
+        _multi_domain.append(second_domain())
+    run = run_processes(ProcessOptions(algorithm=algorithm, launcher=launcher, executor=executor,
+                                       timeout=3600.0, start_timeout=120.0,
+                                       domain_id=_multi_domain[0]))
+    procs = {p.node: {'cpu_s': p.cpu_s, 'user_s': p.user_s, 'system_s': p.system_s,
+                      'maxrss_mib': p.maxrss_kib / 1024, 'ended_by': p.ended_by}
+             for p in run.processes}
+    return {'wall': run.wall, 'sim_time': run.results['time'], 'processes': procs,
+            'cpu_s': sum(p['cpu_s'] for p in procs.values()),
+            'maxrss_mib': max(p['maxrss_mib'] for p in procs.values()),
+            'sum_maxrss_mib': sum(p['maxrss_mib'] for p in procs.values())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = bench_args('resources', __doc__.split('\n\n')[0], argv)
+    p.add_argument('--repeats', type=int, default=3)
+    args = p.parse_args(argv)
+    ensure_domain()
+    repeats = 1 if args.quick else args.repeats
+    algorithms = (c.FCFS,) if args.quick else c.ALGORITHMS
+    plan = [('in process, EventsExecutor', 'events', a, repeats, lambda a: in_process(a, 'events'))
+            for a in algorithms]
+    if not args.quick:
+        plan.append(('in process, SingleThreadedExecutor', 'single', c.FCFS, 1,
+                     lambda a: in_process(a, 'single')))
+    plan += [('process per node, EventsExecutor (timed-spin)', 'multi-events', a, repeats,
+              lambda a: multi(a, 'timed-spin', 'events')) for a in algorithms]
+    if not args.quick:
+        plan.append(('process per node, console scripts, SingleThreadedExecutor', 'multi-single',
+                     c.FCFS, 1, lambda a: multi(a, 'scripts', 'single')))
+
+    floor = [waited([sys.executable, '-c', FLOOR]) for _ in range(repeats)]
+    measured = []
+    for label, key, alg, n, fn in plan:
+        runs = []
+        for i in range(n):
+            try:
+                runs.append(fn(alg))
+            except (RuntimeError, TimeoutError) as exc:
+                print(f'  {label} {alg}: {str(exc).splitlines()[0]}', flush=True)
+                break
+            r = runs[-1]
+            print(f'  {label:<58} {alg:<4} {i + 1}/{n}: CPU {r["cpu_s"]:6.2f} s, peak RSS '
+                  f'{r["maxrss_mib"]:6.1f} MiB, wall {r["wall"]:6.1f} s '
+                  f'[load {os.getloadavg()[0]:.1f}]', flush=True)
+        measured.append({'label': label, 'key': key, 'algorithm': alg, 'runs': runs})
+
+    rows, figures, per_process_rows = [], [], []
+    f = spread([x['cpu_s'] for x in floor])
+    rows.append(['floor: python + rclpy.init + one node (2 s idle)', '-', f'{f["best"]:.2f} / '
+                 f'{f["median"]:.2f}', '-', f'{max(x["maxrss_mib"] for x in floor):.1f}', '-'])
+    for m in measured:
+        if not m['runs']:
+            rows.append([m['label'], m['algorithm'], 'failed', '-', '-', '-'])
+            continue
+        cpu = spread([r['cpu_s'] for r in m['runs']])
+        sim = m['runs'][0]['sim_time']
+        peak = max(r['maxrss_mib'] for r in m['runs'])
+        total = (f'{max(r["sum_maxrss_mib"] for r in m["runs"]):.1f} (sum)'
+                 if 'sum_maxrss_mib' in m['runs'][0] else '-')
+        rows.append([m['label'], m['algorithm'], f'{cpu["best"]:.2f} / {cpu["median"]:.2f}',
+                     f'{cpu["best"] / sim * 1e3:.1f}', f'{peak:.1f}', total])
+        m['summary'] = {'cpu_s': cpu, 'peak_rss_mib': peak, 'sim_time': sim,
+                        'cpu_ms_per_sim_s': cpu['best'] / sim * 1e3}
+        figures.append(figure(f'{m["label"]}, Table 1 {m["algorithm"]}: CPU time (best)',
+                              cpu['best'], 's', COMMAND, note=f'median {cpu["median"]:.2f} s'))
+        figures.append(figure(f'{m["label"]}, Table 1 {m["algorithm"]}: peak RSS'
+                              + (' (largest process)' if total != '-' else ''), peak, 'MiB',
+                              COMMAND))
+        if 'processes' in m['runs'][0]:
+            for node in m['runs'][0]['processes']:
+                cpus = spread([r['processes'][node]['cpu_s'] for r in m['runs']])
+                rss = max(r['processes'][node]['maxrss_mib'] for r in m['runs'])
+                per_process_rows.append([m['label'], m['algorithm'], node,
+                                         f'{cpus["best"]:.2f} / {cpus["median"]:.2f}',
+                                         f'{rss:.1f}'])
+    md = ('## Resources: the full graph over Table 1 (lockstep), from os.wait4\n\n'
+          f'CPU = user + system over the process\'s whole life, best / median of the runs; '
+          f'`{COMMAND}`.\n\n'
+          + markdown_table(('bring-up', 'alg', 'CPU s', 'CPU ms per sim s', 'peak RSS MiB',
+                            'RSS all processes MiB'), rows)
+          + '\nPer process, one process per node:\n\n'
+          + markdown_table(('bring-up', 'alg', 'process', 'CPU s', 'peak RSS MiB'),
+                           per_process_rows)
+          + '\n' + figures_table(figures))
+    write_result(args.out, 'resources', {'command': COMMAND, 'figures': figures,
+                                         'floor': floor, 'measured': measured}, md)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))
