@@ -328,7 +328,10 @@ class ShimLink:
             except ValueError:
                 raise UnusableReplyError(f'not JSON: {body[:80]!r}') from None
             try:
-                return parse(p.value_of(data, kind, self._names.get(topic)))
+                raw = p.value_of(data, kind, self._names.get(topic))
+                if raw is None or raw == '':
+                    return None      # the simulator has published nothing there yet
+                return parse(raw)
             except ValueError as exc:
                 raise UnusableReplyError(str(exc)) from None
         except UnusableReplyError as exc:

@@ -127,6 +127,7 @@ class EcsSimNode(Node):
         self.create_service(Trigger, c.ADD_RANDOM, self._srv_add_random)
         self.create_service(Trigger, c.SET_EDF, self._srv_set_edf)
         self.create_service(Trigger, c.SET_FCFS, self._srv_set_fcfs)
+        self.create_service(Trigger, c.RESET, self._srv_reset)   # the Reset button
 
         if self._lockstep:
             self._start_timer = self.create_timer(START_POLL_S, self._try_start)
@@ -213,6 +214,31 @@ class EcsSimNode(Node):
                                 f'{p.delivery_time:g} s, deadline {p.deadline:g} s')
         else:
             response.message = d.reason
+        return response
+
+    def _srv_reset(self, _request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
+        """The Reset button: the queue emptied (the carried package too), the AGV back at the
+        start pose and standing still; the clock runs on and delivered records are kept."""
+        world = self.world
+        dropped = [p.id for p in world.queue]
+        for pid in dropped:
+            del world.packages[pid]
+        world.carried = None
+        world.queue_version += 1
+        track = world.track
+        x, y, theta = self.runner.scenario.start or (track.pickup.x, track.pickup.y,
+                                                     track.start_heading)
+        world.set_velocity(0.0, 0.0, 0.0, topic=c.RESET)
+        world.x, world.y, world.theta = float(x), float(y), float(theta)
+        world._hint = None                       # the pose jumped: project afresh
+        world.e = world._displacement()
+        world._still_since = None                # standing still starts again from here
+        self._flush_events()
+        response.success = True
+        response.message = (f'reset at {world.time:.1f} s: {len(dropped)} package(s) removed, '
+                            f'AGV at ({world.x:g}, {world.y:g})')
+        self.get_logger().info(response.message)
         return response
 
     def _srv_set_edf(self, _request: Trigger.Request,
