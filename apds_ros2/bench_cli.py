@@ -184,7 +184,7 @@ def bench_args(name: str, description: str, argv: Sequence[str] | None) -> argpa
 def _realtime(out: Path, quick: bool) -> int:
     cmd = './apds bench realtime'
     figures, runs = [], {}
-    for executor in ('events', 'single'):
+    for executor in ('events',) if quick else ('events', 'single'):
         proc = subprocess.run([sys.executable, str(BENCH_DIR / BENCHES['realtime'][0]),
                                '--executor', executor], capture_output=True, text=True,
                               cwd=ROOT)

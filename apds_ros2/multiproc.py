@@ -13,7 +13,14 @@ the results with, per process, its exit, peak RSS and CPU time (``os.wait4``), a
 simulator's log, when stepping started and ended. In lockstep mode the results file is the
 same, byte for byte, as an in-process run's (test/test_multiproc.py).
 
-    python -m apds_ros2.multiproc --algorithm EDF --results out/multi-EDF.json
+``launcher='timed-spin'`` runs the same mains with ``timed_spin_run_node``: the spin that
+node_support.run_node has had since its ``EventsExecutor.spin()`` (which fires no timer on
+rclpy 7.1.6) hung every console script (docs/performance.md); kept to compare with. A
+lifecycle manager whose bring-up fails on an unanswered service call (it does not retry) is
+restarted, up to ``manager_restarts`` times, before step 0. ``domain_id`` puts the processes
+in a domain of their own, away from nodes an in-process run of the caller left behind.
+
+    python -m apds_ros2.multiproc --algorithm EDF --launcher timed-spin --results out/m.json
 """
 
 from __future__ import annotations
@@ -73,10 +80,8 @@ class ProcessOptions:
     sim_overrides: dict[str, Any] = field(default_factory=dict)
     extra_ros_args: list[str] = field(default_factory=list)   # e.g. a remapped domain
     # 'scripts': the installed console scripts, as shipped. 'timed-spin': the same mains
-    # through this interpreter with node_support.run_node's ``executor.spin()`` replaced by
-    # ``timed_spin_run_node`` below, the fix docs/performance.md recommends (rclpy 7.1's
-    # EventsExecutor.spin() fires no timer and never returns, so with the default executor the
-    # scripts never come up); bench/ measures what the fix gives.
+    # through this interpreter with ``timed_spin_run_node`` below as their run_node (what
+    # node_support.run_node now does; before, its EventsExecutor.spin() hung them all).
     launcher: str = 'scripts'
 
     def __post_init__(self) -> None:
@@ -426,11 +431,14 @@ def main(argv: Sequence[str] | None = None, prog: str = 'python -m apds_ros2.mul
     p.add_argument('--launcher', choices=LAUNCHERS, default='scripts')
     p.add_argument('--log-dir', default='', help="keep each process's log here")
     p.add_argument('--timeout', type=float, default=1800.0)
+    p.add_argument('--start-timeout', type=float, default=120.0,
+                   help='give up when step 0 has not come after this many wall s (default 120)')
     args = p.parse_args(argv)
     run = run_processes(ProcessOptions(
         mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
         algorithm=args.algorithm, results_file=args.results, executor=args.executor,
-        log_dir=args.log_dir, timeout=args.timeout, launcher=args.launcher))
+        log_dir=args.log_dir, timeout=args.timeout, launcher=args.launcher,
+        start_timeout=args.start_timeout))
     r = run.results
     print(json.dumps({k: r.get(k) for k in ('requested', 'delivered', 'max_lateness',
                                             'makespan', 'complete', 'time')}))

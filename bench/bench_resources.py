@@ -5,10 +5,9 @@ process (start-up to shut-down) counts.
 
 * in process: ``apds_bringup --algorithm A --executor E`` (every node and the simulator in one
   process, as ./apds run), for E = events and single (single once, FCFS only: ~2.5 min);
-* one process per node (apds_ros2/multiproc.py), per process and summed: the 'timed-spin'
-  launcher on the EventsExecutor (the console scripts' mains with node_support.run_node's
-  spin fixed, see docs/performance.md), and the console scripts as shipped with
-  APDS_EXECUTOR=single (FCFS only) since the shipped default never reaches step 0;
+* one process per node (apds_ros2/multiproc.py), per process and summed: the console scripts
+  as shipped on the EventsExecutor (node_support's default), and with APDS_EXECUTOR=single
+  (FCFS only);
 * a floor: ``python -c 'import rclpy; rclpy.init(); Node(...)'`` in one process, for what
   the interpreter, rclpy and one DDS participant take before any of our code.
 
@@ -103,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         plan.append(('in process, SingleThreadedExecutor', 'single', c.FCFS, 1,
                      lambda a: in_process(a, 'single')))
-    plan += [('process per node, EventsExecutor (timed-spin)', 'multi-events', a, repeats,
-              lambda a: multi(a, 'timed-spin', 'events')) for a in algorithms]
+    plan += [('process per node, console scripts, EventsExecutor', 'multi-events', a, repeats,
+              lambda a: multi(a, 'scripts', 'events')) for a in algorithms]
     if not args.quick:
         plan.append(('process per node, console scripts, SingleThreadedExecutor', 'multi-single',
                      c.FCFS, 1, lambda a: multi(a, 'scripts', 'single')))

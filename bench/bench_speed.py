@@ -9,8 +9,8 @@ simulator's 2x, brought up four ways, against the same composition without ROS:
 * single      one process, SingleThreadedExecutor.
 * multi       one process per node (apds_ros2/multiproc.py): the console scripts as shipped
               (APDS_EXECUTOR events = node_support's default, then single), and the same
-              mains with node_support.run_node's spin fixed ('timed-spin', the fix
-              docs/performance.md recommends) on the EventsExecutor.
+              mains through multiproc's 'timed-spin' launcher (the spin node_support.run_node
+              now has; it hung on EventsExecutor.spin() before, docs/performance.md).
 * demo        the whole ``./apds demo`` (both runs, the report and its plots) through a
               subprocess, against the simulated span of its two runs.
 
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         'single': ('one process, SingleThreadedExecutor', slow,
                    lambda a: isolated(a, 'single')),
         'multi-scripts-events': ('process per node, console scripts, EventsExecutor (default)',
-                                 1, lambda a: multi(a, 'scripts', 'events', 60.0)),
+                                 repeats, lambda a: multi(a, 'scripts', 'events', 120.0)),
         'multi-scripts-single': ('process per node, console scripts, SingleThreadedExecutor',
                                  slow, lambda a: multi(a, 'scripts', 'single', 120.0)),
         'multi-timed-spin-events': ('process per node, EventsExecutor, run_node spin fixed',
@@ -386,8 +386,8 @@ def main(argv: list[str] | None = None) -> int:
                     failure = f'{type(exc).__name__}: {str(exc).splitlines()[0]}'
                     failure = failure.split('; the simulator')[0]
                     if key == 'multi-scripts-events':
-                        failure += (' (every process idles in EventsExecutor.spin(), which '
-                                    'fires no timer: docs/performance.md)')
+                        failure += (' (if run_node calls EventsExecutor.spin(), which fires no '
+                                    'timer on rclpy 7.1: docs/performance.md)')
                     print(f'  {key} {alg}: {failure}', flush=True)
                     break
                 runs.append(r)

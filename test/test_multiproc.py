@@ -58,15 +58,14 @@ def test_multiprocess_lockstep_gives_the_in_process_results_byte_for_byte(
     single = tmp_path / 'in-process.json'
     run_once(RunOptions(scenario=scenario, algorithm=c.FCFS, results_file=str(single),
                         executor='events', timeout=180.0))
-    # The console scripts as installed, on the EventsExecutor (node_support.run_node spins it
-    # so that timers fire; docs/performance.md). In a domain of their own:
-    # in-process runs of this pytest process leave their lifecycle nodes' services in the
-    # test's domain (ApdsSystem.close does not destroy them), and a manager in another process
-    # may then call one of those, which never answers.
+    # The console scripts as installed, on their default executor. In a domain of their own:
+    # in-process runs of this pytest process may leave their lifecycle nodes' services in the
+    # test's domain (docs/performance.md), and a manager in another process may then call one
+    # of those, which never answers.
     domain, lock = lock_free_domain(exclude=(int(os.environ['ROS_DOMAIN_ID']),))
     try:
         run = run_processes(ProcessOptions(
-            scenario=scenario, algorithm=c.FCFS, executor='events', domain_id=domain,
+            scenario=scenario, algorithm=c.FCFS, domain_id=domain,
             results_file=str(tmp_path / 'multi.json'), log_dir=str(tmp_path / 'logs'),
             timeout=300.0, start_timeout=150.0))
     finally:
