@@ -21,6 +21,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SimEvent.msg"
   "srv/GetSchedulerState.srv"
   "srv/ManageNodes.srv"
+  "srv/SetDeliveryStatus.srv"
   "srv/SetSchedulerState.srv"
   "srv/SubmitRequest.srv"
 )

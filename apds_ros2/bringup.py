@@ -26,6 +26,8 @@ from rclpy.parameter import Parameter
 from apds_ros2 import constants as c
 
 MODES = ('lockstep', 'realtime')
+KILL_GRACE_S = 0.2          # ApdsSystem.kill: wall s between removing a node and destroying it
+RESPAWN_JOIN_SETTLE_S = 0.5  # a respawned node's join_settle (docs/reliability.md)
 EXECUTORS = ('single', 'events')
 
 
@@ -51,6 +53,7 @@ class RunOptions:
     params_files: list[str] = field(default_factory=list)
     executor: str = 'events'
     timeout: float = 600.0             # wall s before giving up on a run
+    respawn: bool = True               # the manager brings a lost APDS node back
     agv_overrides: dict[str, Any] = field(default_factory=dict)
     sim_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -74,6 +77,43 @@ class RunOptions:
 
 def _params(values: dict[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in values.items()]
+
+
+LATE_JOINER_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <library_settings><intraprocess_delivery>OFF</intraprocess_delivery></library_settings>
+</dds>
+"""
+FASTDDS_PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def enable_late_joiners() -> bool:
+    """Make nodes created late in a run (respawned) hear the nodes that were there before.
+
+    With Fast DDS 2.14's intraprocess delivery (the default), a reader created in a process
+    whose writer of that topic has already sent some thousands of samples never receives from
+    it (docs/reliability.md): a node respawned in process late in a run would hear nothing from
+    the simulator. This turns intraprocess delivery off for the process (about 15% slower on
+    the lockstep graph here), through a Fast DDS profile file. It takes effect only if called
+    before the process creates its first DDS participant (before the first ``rclpy.init``);
+    returns whether it was in time to set it (False: already set, by this or by the user)."""
+    if os.environ.get(FASTDDS_PROFILE_ENV):
+        return False
+    import tempfile
+    path = Path(tempfile.gettempdir()) / 'apds-fastdds-late-joiners.xml'
+    if not path.is_file() or path.read_text() != LATE_JOINER_PROFILE:
+        path.write_text(LATE_JOINER_PROFILE)
+    os.environ[FASTDDS_PROFILE_ENV] = str(path)
+    return True
+
+
+def late_joiners_enabled() -> bool:
+    """Whether this process runs with the profile of ``enable_late_joiners``."""
+    value = os.environ.get(FASTDDS_PROFILE_ENV, '')
+    try:
+        return bool(value) and 'intraprocess_delivery>OFF' in Path(value).read_text()
+    except OSError:
+        return False
 
 
 class ApdsSystem:
@@ -101,11 +141,19 @@ class ApdsSystem:
         manager_params = {'lockstep': lockstep}
         if options.algorithm:
             manager_params['algorithm'] = options.algorithm
+        # The APDS nodes the manager manages: attribute, class, parameter overrides.
+        self._kinds: dict[str, tuple[str, type[Node]]] = {
+            c.AGV_NODE: ('agv', AgvNode), c.SS_FCFS_NODE: ('ss_fcfs', FcfsSchedulerNode),
+            c.SS_EDF_NODE: ('ss_edf', EdfSchedulerNode), c.DS_NODE: ('ds', DeliveryNode)}
         self.agv = AgvNode(parameter_overrides=ls + _params(options.agv_overrides), **common)
         self.ss_fcfs = FcfsSchedulerNode(parameter_overrides=ls, **common)
         self.ss_edf = EdfSchedulerNode(parameter_overrides=ls, **common)
         self.ds = DeliveryNode(parameter_overrides=ls, **common)
+        self._destroyed: list[Node] = []            # killed or replaced (ids are not unique)
+        self.respawned: list[str] = []
+        self._warned = False
         self.manager = LifecycleManagerNode(parameter_overrides=_params(manager_params),
+                                            respawn=self.respawn if options.respawn else None,
                                             **common)
         if options.executor == 'events':
             from rclpy.experimental import EventsExecutor
@@ -153,10 +201,69 @@ class ApdsSystem:
             progress(self)
         return self.sim.results() if self.sim is not None else None
 
+    def kill(self, name: str) -> Node:
+        """Take APDS node ``name`` out of the run as a crash would, with no transition and no
+        goodbye: out of the executor at once (call this from a callback of the executor), and
+        destroyed ``KILL_GRACE_S`` later, once the executor can no longer hold an event of it
+        (the EventsExecutor may still run one already queued: the node's last act). The
+        manager's heartbeat finds it lost."""
+        node = self.node(name)
+        self.executor.remove_node(node)
+        host = next(n for n in self.nodes if n is not node)
+
+        def destroy() -> None:
+            host.destroy_timer(timer)
+            self._destroy(node)
+        timer = host.create_timer(KILL_GRACE_S, destroy)
+        return node
+
+    def respawn(self, name: str) -> bool:
+        """The lifecycle manager's respawn hook: replace node ``name`` (an APDS node the
+        manager manages) by a fresh one of its kind, with the old one's parameters, spun by
+        this executor. The manager then configures it, loads its checkpoint and activates it.
+        Late in a run this needs ``enable_late_joiners`` (docs/reliability.md)."""
+        if name not in self._kinds:
+            return False
+        attr, kind = self._kinds[name]
+        old = getattr(self, attr)
+        if not late_joiners_enabled() and not self._warned:
+            self._warned = True
+            old.get_logger().warning(
+                'respawning with Fast DDS intraprocess delivery on: late in a run the new '
+                'node may hear nothing (see enable_late_joiners, docs/reliability.md)')
+        values = {k: p.value for k, p in old.get_parameters_by_prefix('').items()
+                  if k != 'use_sim_time'}
+        values['join_settle'] = RESPAWN_JOIN_SETTLE_S
+        if old in self.executor.get_nodes():         # lost without a crash: hung, say
+            self.executor.remove_node(old)
+        self._destroy(old)
+        common = {'context': self.context} if self.context is not None else {}
+        node = kind(parameter_overrides=_params(values), **common)
+        setattr(self, attr, node)
+        self.executor.add_node(node)
+        self.respawned.append(name)
+        return True
+
+    @property
+    def retired(self) -> list[Node]:
+        """The nodes killed or replaced so far, in that order (their counters stay readable)."""
+        return list(self._destroyed)
+
+    def node(self, name: str) -> Node:
+        """The APDS node called ``name`` now (a respawned node replaces the old object)."""
+        if name == c.MANAGER_NODE:
+            return self.manager
+        return getattr(self, self._kinds[name][0])
+
+    def _destroy(self, node: Node) -> None:
+        if not any(n is node for n in self._destroyed):
+            self._destroyed.append(node)
+            node.destroy_node()
+
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
         for node in self.nodes:
-            node.destroy_node()
+            self._destroy(node)
 
 
 def run_once(options: RunOptions, progress: Callable[[ApdsSystem], None] | None = None,
@@ -195,6 +302,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
+    enable_late_joiners()          # before the first participant: respawns late in a run
     options = RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                          algorithm=args.algorithm, results_file=args.results,
                          with_sim=not args.no_sim, params_files=args.params_file,

@@ -1,5 +1,12 @@
 """The AGV lifecycle node: adapts the course's sensor topics and the DS's /apds/cmd to the
 AGV machine's inputs, and its outputs to the course's velocity topics. One reaction per tick.
+
+Recovery (docs/reliability.md): /apds/cmd is latched, so a restarted AGV receives the last
+command on subscribing, which the old AGV may have carried out already (a TURN_AROUND done
+twice sends the vehicle the wrong way). A command from before this AGV took part in the run is
+history, never executed: in lockstep, one received before it joined the barrier; in real
+time, one stamped before its first reaction since activation. A restarted AGV stands until
+the DS, seeing it stand on a leg, issues the leg's command again.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from apds_ros2.agv import tracker
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, guarded, run_node
 from apds_ros2.qos import qos_for
+from apds_ros2.scheduler.node import JOIN_SETTLE_PARAMETER, join_when_settled
 
 _ACTIONS = {AgvCommand.ACTION_STOP: 'stop', AgvCommand.ACTION_START: 'start',
             AgvCommand.ACTION_TURN_AROUND: 'turn_around'}
@@ -39,6 +47,7 @@ class AgvNode(LifecycleNode):
         self._controller = declare(self, 'controller', 'spec',
                                    "'spec': the spec's Fig. 2 machine; 'tracker': the PD "
                                    'tracking controller of apds_ros2/agv/tracker.py')
+        self._join_settle = declare(self, *JOIN_SETTLE_PARAMETER, low=0.0)
         self._p = dict(
             epsilon_1=declare(self, 'epsilon_1', c.EPSILON_1_FT,
                               'ft: a turn ends when |e| < epsilon_1', low=0.0),
@@ -60,6 +69,9 @@ class AgvNode(LifecycleNode):
         self._event: str | None = None
         self._sent: dict[str, float] = {}   # the velocity components last sent
         self._last_seq: int | None = None
+        self._since: float | None = None    # sim time of the first reaction since activation
+        self._early: AgvCommand | None = None   # real time: a command before that reaction
+        self.ignored_history = 0            # latched commands not executed (recovery)
         self._gate: LockstepParticipant | None = None
         self._pubs: dict[str, object] = {}
 
@@ -78,17 +90,18 @@ class AgvNode(LifecycleNode):
         self._pubs[c.AGV_STATE] = self.create_lifecycle_publisher(
             AgvState, c.AGV_STATE, qos_for(c.AGV_STATE))
         gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
-        for topic, key in ((c.X_POSITION, 'x'), (c.Y_POSITION, 'y'),
-                           (c.ANGLE_POSITION, 'theta'), (c.DISPLACEMENT, 'e')):
-            gate.subscribe(Float64, topic, lambda msg, key=key: self._sensed(key, msg))
-        gate.subscribe(AgvCommand, c.CMD, self._on_cmd)
-        gate.join()
+        inputs = [gate.subscribe(Float64, topic, lambda msg, key=key: self._sensed(key, msg))
+                  for topic, key in ((c.X_POSITION, 'x'), (c.Y_POSITION, 'y'),
+                                     (c.ANGLE_POSITION, 'theta'), (c.DISPLACEMENT, 'e'))]
+        inputs.append(gate.subscribe(AgvCommand, c.CMD, self._on_cmd))
         self._gate = gate
+        join_when_settled(self, gate, inputs, self._join_settle)
         self.get_logger().info(f'configured ({self._controller} controller): {self._params}')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._sent = {}
+        self._since = self._early = None
         self.get_logger().info('active: driving on command')
         return super().on_activate(state)
 
@@ -131,6 +144,19 @@ class AgvNode(LifecycleNode):
         if msg.seq == self._last_seq:
             return
         self._last_seq = msg.seq
+        gate = self._gate
+        if gate is not None and gate.lockstep:
+            history = not gate.joined
+        elif self._since is None:         # real time, no reaction yet: judged at the first
+            self._early = msg
+            return
+        else:
+            history = msg.time < self._since - 1e-9
+        if history:
+            self.ignored_history += 1
+            self.get_logger().info(f'command seq {msg.seq} ({msg.action}) is from before this '
+                                   'AGV took part: not executed')
+            return
         action = _ACTIONS.get(msg.action)
         if action is None:
             self.get_logger().error(f'ignored command with unknown action {msg.action}')
@@ -142,6 +168,12 @@ class AgvNode(LifecycleNode):
         if self._params is None or not self._pubs[c.X_VELOCITY].is_activated:
             self._event = None
             return
+        if self._since is None:
+            self._since = t
+            early, self._early = self._early, None
+            if early is not None:
+                self._last_seq = None
+                self._on_cmd(early)
         event, self._event = self._event, None
         inp = m.AgvInputs(t=t, start=event == 'start', stop=event == 'stop',
                           turn_around=event == 'turn_around', **self._sense)

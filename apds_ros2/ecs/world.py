@@ -49,6 +49,15 @@ RESULTS_DECIMALS = 6
 RANDOM_DELIVERY_TIME_S = (1, 6)
 RANDOM_SLACK_S = (100, 1500)     # deadline = arrival + slack
 
+# Bounds on inputs (docs/reliability.md): beyond them a value is a mistake, not a workload, and
+# refusing it keeps every number of the world finite and every run able to end.
+MAX_TIME_S = 1e7                 # s (~116 days): the latest deadline or scenario time
+MAX_DELIVERY_TIME_S = 3600.0     # s: the longest stop at a house
+MAX_QUEUE = 10_000               # packages requested and not yet delivered
+MAX_SPEED_FTPS = 1e5             # |vx|, |vy|: ~3000 times the spec's 30 ft/s
+MAX_TURN_RATE_RADPS = 1e3        # |omega|: ~5000 times the spec's pi/16 rad/s
+_VELOCITY_LIMITS = {'vx': MAX_SPEED_FTPS, 'vy': MAX_SPEED_FTPS, 'omega': MAX_TURN_RATE_RADPS}
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -143,7 +152,24 @@ class RandomRequests:
 
 
 def _finite(*values: float) -> bool:
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+    try:
+        return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+    except OverflowError:            # an int too large for a float
+        return False
+
+
+def _show(value: Any, limit: int = 40) -> str:
+    """A value for a refusal reason, never too long and never failing (huge ints)."""
+    try:
+        text = repr(value)
+    except ValueError:
+        text = f'<{type(value).__name__} too large to print>'
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+def _ft(distance: float) -> str:
+    """A distance for a refusal reason: one decimal, or 3 significant digits if absurd."""
+    return f'{distance:.1f}' if distance < 1e6 else f'{distance:.3g}'
 
 
 class World:
@@ -179,6 +205,7 @@ class World:
         self._still_since: float | None = None
         self.packages: dict[int, Package] = {}
         self._next_id = 1
+        self._dropped_off = 0            # packages delivered (the queue is the others)
         self.carried: int | None = None
         self.queue_version = 0           # bumps on every change of the queue
         self.expected_scenario_requests = 0
@@ -235,6 +262,10 @@ class World:
         bad = {k: v for k, v in given.items() if not _finite(v)}
         if bad:
             return self._refuse(topic, 0, f'velocity must be finite, got {bad}')
+        bad = {k: v for k, v in given.items() if abs(v) > _VELOCITY_LIMITS[k]}
+        if bad:
+            limits = ', '.join(f'|{k}| <= {_VELOCITY_LIMITS[k]:g}' for k in bad)
+            return self._refuse(topic, 0, f'velocity out of range ({limits}), got {bad}')
         for k, v in given.items():
             setattr(self, k, float(v))
         return Decision(True)
@@ -286,37 +317,57 @@ class World:
             self._event(BACK_ON_TRACK, time=t, detail=f'e = {e:.3f} ft')
 
     # --- rules -----------------------------------------------------------------------------
-    def add_request(self, house: int, delivery_time: float, deadline: float,
-                    location_x: float = 0.0, location_y: float = 0.0, *,
-                    topic: str = c.ADD_REQUEST, source: str = FROM_TOPIC) -> Decision:
-        """A new package; its id is assigned here and its arrival is now."""
+    def request_problem(self, house: int, delivery_time: float, deadline: float,
+                        location_x: float = 0.0, location_y: float = 0.0
+                        ) -> tuple[str | None, float, float]:
+        """Why the add rule would refuse this request (None: it would not), and its location
+        with (0, 0) filled in from the house. Pure: the world is not changed."""
         if not (_finite(delivery_time) and delivery_time >= 0):
-            return self._refuse(topic, 0, f'delivery_time must be a finite number of seconds '
-                                          f'>= 0, got {delivery_time!r}')
+            return (f'delivery_time must be a finite number of seconds >= 0, '
+                    f'got {_show(delivery_time)}'), 0.0, 0.0
+        if delivery_time > MAX_DELIVERY_TIME_S:
+            return (f'delivery_time must be at most {MAX_DELIVERY_TIME_S:g} s, '
+                    f'got {_show(delivery_time)}'), 0.0, 0.0
         if not _finite(deadline):
-            return self._refuse(topic, 0, f'deadline must be a finite time in seconds, '
-                                          f'got {deadline!r}')
-        place = self.track.houses.get(house)
+            return f'deadline must be a finite time in seconds, got {_show(deadline)}', 0.0, 0.0
+        if not 0 <= deadline <= MAX_TIME_S:
+            return (f'deadline must be between 0 and {MAX_TIME_S:g} s of simulation time, '
+                    f'got {_show(deadline)}'), 0.0, 0.0
+        is_int = isinstance(house, int) and not isinstance(house, bool)
+        place = self.track.houses.get(house) if is_int else None
         if place is None:
             known = ', '.join(str(h) for h in self.track.houses)
-            return self._refuse(topic, 0, f'unknown house_number {house} (houses: {known})')
+            return f'unknown house_number {_show(house)} (houses: {known})', 0.0, 0.0
         if not _finite(location_x, location_y):
-            return self._refuse(topic, 0, f'location must be finite, got '
-                                          f'({location_x!r}, {location_y!r})')
+            return (f'location must be finite, got ({_show(location_x)}, '
+                    f'{_show(location_y)})'), 0.0, 0.0
         if location_x == 0.0 and location_y == 0.0:
             location_x, location_y = place.x, place.y
         d = math.hypot(location_x - place.x, location_y - place.y)
         if d > self.arrival_radius:
-            return self._refuse(topic, 0, f'location ({location_x:g}, {location_y:g}) is '
-                                          f'{d:.1f} ft from house {house} at ({place.x:g}, '
-                                          f'{place.y:g}); the limit is {self.arrival_radius:g} ft')
+            return (f'location ({location_x:g}, {location_y:g}) is {_ft(d)} ft from house '
+                    f'{house} at ({place.x:g}, {place.y:g}); the limit is '
+                    f'{self.arrival_radius:g} ft'), 0.0, 0.0
         p = self.track.project(location_x, location_y)
         off = math.hypot(location_x - p.x, location_y - p.y)
         allowed = max(self.track.half_width, self._house_off[house])
         if off > allowed + 1e-9:
-            return self._refuse(topic, 0, f'location ({location_x:g}, {location_y:g}) is off '
-                                          f'the track: {off:.1f} ft from its centreline, the '
-                                          f'limit is {allowed:.1f} ft')
+            return (f'location ({location_x:g}, {location_y:g}) is off the track: {_ft(off)} ft '
+                    f'from its centreline, the limit is {allowed:.1f} ft'), 0.0, 0.0
+        return None, float(location_x), float(location_y)
+
+    def add_request(self, house: int, delivery_time: float, deadline: float,
+                    location_x: float = 0.0, location_y: float = 0.0, *,
+                    topic: str = c.ADD_REQUEST, source: str = FROM_TOPIC) -> Decision:
+        """A new package; its id is assigned here and its arrival is now."""
+        problem, location_x, location_y = self.request_problem(
+            house, delivery_time, deadline, location_x, location_y)
+        if problem is not None:
+            return self._refuse(topic, 0, problem)
+        waiting = len(self.packages) - self._dropped_off
+        if waiting >= MAX_QUEUE:
+            return self._refuse(topic, 0, f'the queue is full: {waiting} packages requested '
+                                          f'and not delivered (the limit is {MAX_QUEUE})')
         pid = self._next_id
         self._next_id += 1
         self.packages[pid] = Package(
@@ -383,6 +434,7 @@ class World:
                                 f'the AGV has stood still at house {p.house} for {stood:.2f} s '
                                 f'of the package\'s delivery_time {p.delivery_time:g} s')
         p.dropped_off = self.time
+        self._dropped_off += 1
         self.carried = None
         self.queue_version += 1
         self._event(DELIVERED, package_id=package_id, topic=topic,

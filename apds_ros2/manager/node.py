@@ -9,11 +9,19 @@ In lockstep mode the manager is a participant: it joins only once the system is 
 simulator's step 0 finds everything active), and on an /algorithm change it withholds its ack
 until both SS nodes have finished the step and the switch is complete, so the switch happens
 between two steps in every run.
+
+Recovery (docs/reliability.md): the heartbeat marks a node that no longer answers as lost.
+Given a ``respawn`` hook (``ApdsSystem.respawn`` in one process), the manager has a fresh node
+of that kind made, configures it, loads the last checkpoint the old one published (the DS's
+/apds/ds/state, the active SS's ~/checkpoint, both kept here because a latched sample dies
+with its writer), and activates it as at bring-up; in lockstep it holds the step meanwhile.
+An /algorithm value that is not FCFS or EDF is refused with its reason on /apds/events.
 """
 
 from __future__ import annotations
 
-from collections.abc import Awaitable
+import time
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from lifecycle_msgs.msg import State, Transition
@@ -25,12 +33,21 @@ from rclpy.task import Future
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from apds_interfaces.msg import LockstepAck
-from apds_interfaces.srv import GetSchedulerState, ManageNodes, SetSchedulerState
+from apds_interfaces.msg import DeliveryStatus, LockstepAck, SchedulerState, SimEvent
+from apds_interfaces.srv import (
+    GetSchedulerState,
+    ManageNodes,
+    SetDeliveryStatus,
+    SetSchedulerState,
+)
 from apds_ros2 import constants as c
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, run_node
-from apds_ros2.qos import qos_for
+from apds_ros2.qos import EVENT, STATE, qos_for
+
+APDS_EVENTS = '/apds/events'    # SimEvent: inputs the APDS refused, with the reason
+MAX_ALGORITHM_CHARS = 16        # an /algorithm value longer than this is refused unread
+Respawn = Callable[[str], bool]  # make a fresh node of that name and spin it; False: cannot
 
 _LABEL = {State.PRIMARY_STATE_UNCONFIGURED: 'unconfigured', State.PRIMARY_STATE_INACTIVE:
           'inactive', State.PRIMARY_STATE_ACTIVE: 'active', State.PRIMARY_STATE_FINALIZED:
@@ -63,13 +80,15 @@ class ManagedNode:
         self.get: Client = manager.create_client(
             GetState, f'/{name}/get_state', callback_group=group)
         self.alive = True
+        self.misses = 0          # health checks missed in a row
 
 
 class LifecycleManagerNode(Node):
     """Brings the APDS up and down, switches the active SS, and watches the nodes' health."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, *, respawn: Respawn | None = None, **kwargs) -> None:
         super().__init__(c.MANAGER_NODE, **kwargs)
+        self._respawn = respawn
         self._names: list[str] = declare(
             self, 'node_names', [c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE],
             'Managed nodes in bring-up order (teardown is the reverse).')
@@ -83,6 +102,11 @@ class LifecycleManagerNode(Node):
                                 low=0.0)
         self._heartbeat = declare(self, 'heartbeat_period', 1.0,
                                   'wall s between health checks (0 = none)', low=0.0)
+        self._heartbeat_timeout = declare(
+            self, 'heartbeat_timeout', 0.5, 'wall s a node may take to answer a health check',
+            low=0.0)
+        self._heartbeat_misses = declare(
+            self, 'heartbeat_misses', 2, 'health checks in a row a node must miss to be lost')
         if self._algorithm not in c.ALGORITHMS:
             raise ValueError(f'algorithm must be one of {c.ALGORITHMS}, not {self._algorithm!r}')
         self._group = MutuallyExclusiveCallbackGroup()
@@ -97,8 +121,26 @@ class LifecycleManagerNode(Node):
         self.active = False
         self.busy = False
         self.switches = 0
+        self.recoveries: list[dict[str, Any]] = []   # one per node brought back
+        self.refused_algorithms = 0
+        self._lost_at: dict[str, float] = {}          # name -> wall time it was found lost
+        self._checking = False
         self._wanted: str | None = None
+        self._wanted_now = False        # /algorithm came in the step being reacted to
         self._acked: dict[str, int] = {}
+        self._events = self.create_publisher(SimEvent, APDS_EVENTS, EVENT)
+        # The latest checkpoints, kept here for a restarted node (a latched sample lives in its
+        # writer, and the writer dies with the node).
+        self._ds_checkpoint: DeliveryStatus | None = None
+        self._ss_checkpoints: dict[str, SchedulerState] = {}
+        self.create_subscription(DeliveryStatus, c.DS_STATE, self._keep_ds_checkpoint, STATE)
+        for name in self._ss.values():
+            self.create_subscription(
+                SchedulerState, f'/{name}/checkpoint',
+                lambda msg, name=name: self._ss_checkpoints.__setitem__(name, msg), STATE)
+        self._ds_restore = (self.create_client(SetDeliveryStatus, f'/{c.DS_NODE}/load_checkpoint',
+                                               callback_group=self._group)
+                            if c.DS_NODE in self._nodes else None)
         self._gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
         self._gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
         if self._lockstep:
@@ -183,13 +225,19 @@ class LifecycleManagerNode(Node):
 
     # --- the algorithm switch ---------------------------------------------------------------
     def _on_algorithm(self, msg: String) -> None:
-        value = msg.data.strip().upper()
-        if value == 'FIFO':
-            value = c.FCFS
-        if value not in self._ss:
-            self.get_logger().error(f'ignored /algorithm {msg.data!r}: not one of {c.ALGORITHMS}')
+        value, problem = parse_algorithm(msg.data)
+        if problem is None and value not in self._ss:
+            problem = f'no SS node for {value} here'
+        if problem is not None:
+            self.refused_algorithms += 1
+            shown = msg.data if len(msg.data) <= 40 else msg.data[:37] + '...'
+            reason = f'/algorithm {shown!r} refused: {problem}'
+            self.get_logger().error(reason)
+            self._events.publish(SimEvent(kind=SimEvent.KIND_REFUSED, topic=c.ALGORITHM,
+                                          reason=reason, detail=self.get_name()))
             return
         self._wanted = value
+        self._wanted_now = True
         if not self._lockstep:
             self._on_step(-1, 0.0)   # in real time there is no step to wait for
 
@@ -197,23 +245,37 @@ class LifecycleManagerNode(Node):
         self._acked[ack.node] = max(int(ack.step), self._acked.get(ack.node, -1))
 
     def _on_step(self, step: int, t: float) -> None:
-        wanted = self._wanted
+        wanted, now = self._wanted, self._wanted_now
+        self._wanted_now = False
         if wanted is None or wanted == self._algorithm or self.busy or not self.active:
             return
+        if any(not self._nodes[n].alive for n in self._ss.values()):
+            return      # an SS is lost: switch once it is back (the heartbeat brings it)
         if self._lockstep:
             self._gate.hold()
         self.busy = True
-        self.executor.create_task(self._switch(wanted, step))
+        self.executor.create_task(self._switch(wanted, step, wait_for_ss=now))
 
-    async def _switch(self, wanted: str, step: int) -> None:
+    async def _switch(self, wanted: str, step: int, wait_for_ss: bool = True) -> None:
+        """Hand the waiting packages over from the active SS to the ``wanted`` one. Normally
+        this starts in the step /algorithm changed, and waits for both SS nodes to finish it;
+        a switch put off (a node was being brought back) has no such step to wait for."""
         log = self.get_logger()
         old, new = self._ss[self._algorithm], self._ss[wanted]
         try:
-            if self._lockstep:
+            if self._lockstep and wait_for_ss:
                 # Let both SS nodes finish this step first, so the switch falls between steps.
+                give_up = time.monotonic() + self._lost_after
                 for name in (old, new):
                     while self._acked.get(f'/{name}', -1) < step:
+                        if time.monotonic() > give_up:
+                            self._found_lost(name, f'did not finish step {step}')
+                            return
                         await self._sleep(0.001)
+            for name in (old, new):   # a node that died since its ack would hang the switch
+                if await self._state(name, quiet=True, timeout=self._lost_after) is None:
+                    self._found_lost(name, 'does not answer')
+                    return
             if not await self._bring(old, 'deactivate'):
                 return
             get_client, _ = self._snapshot_clients[old]
@@ -240,21 +302,129 @@ class LifecycleManagerNode(Node):
             if self._lockstep:
                 self._gate.release()
 
-    # --- health -----------------------------------------------------------------------------
+    # --- health and recovery ----------------------------------------------------------------
     async def _check_health_async(self) -> None:
+        try:
+            await self._check_nodes()
+        finally:
+            self._checking = False
+
+    async def _check_nodes(self) -> None:
+        lost = []
         for name, handle in self._nodes.items():
-            state = await self._state(name, quiet=True)
-            alive = state is not None
+            state = await self._state(name, quiet=True, timeout=self._heartbeat_timeout)
+            handle.misses = 0 if state is not None else handle.misses + 1
+            alive = handle.misses < max(1, self._heartbeat_misses)
             if alive != handle.alive:
                 handle.alive = alive
                 if alive:
                     self.get_logger().info(f'{name} answers again')
                 else:
+                    self._lost_at[name] = time.monotonic()
                     self.get_logger().error(f'{name} does not answer: lost')
+            if not handle.alive:
+                lost.append(name)
+        if lost and self._respawn is not None and self.active and not self.busy:
+            await self._recover(lost)
 
     def _check_health(self) -> None:
-        if not self.busy:
+        if not self._checking:      # checks run during a switch too; recovery waits for it
+            self._checking = True
             self.executor.create_task(self._check_health_async())
+
+    @property
+    def _lost_after(self) -> float:
+        """Wall s of silence after which a node counts as lost, whatever asked."""
+        return max(0.1, self._heartbeat_timeout) * max(1, self._heartbeat_misses)
+
+    def _found_lost(self, name: str, why: str) -> None:
+        """A node found lost outside the heartbeat: the next health check brings it back."""
+        handle = self._nodes[name]
+        if handle.alive:
+            handle.alive, handle.misses = False, max(1, self._heartbeat_misses)
+            self._lost_at[name] = time.monotonic()
+            self.get_logger().error(f'{name} {why}: lost')
+
+    def _keep_ds_checkpoint(self, msg: DeliveryStatus) -> None:
+        self._ds_checkpoint = msg
+
+    async def _recover(self, names: list[str]) -> None:
+        """Bring lost nodes back, in bring-up order, each as at bring-up plus its checkpoint."""
+        self.busy = True
+        if self._lockstep:
+            self._gate.hold()     # the world waits at the next step until the node is back
+        try:
+            for name in self._names:
+                if name in names and not await self._recover_one(name):
+                    break
+        finally:
+            self.busy = False
+            if self._lockstep:
+                self._gate.release()
+
+    async def _recover_one(self, name: str) -> bool:
+        log = self.get_logger()
+        lost_at = self._lost_at.get(name, time.monotonic())
+        try:
+            made = self._respawn(name)
+        except Exception as exc:   # the hook is someone else's code: report, do not die
+            log.error(f'{name}: respawn failed: {type(exc).__name__}: {exc}')
+            return False
+        if not made:
+            log.error(f'{name}: cannot be respawned')
+            return False
+        if not await self._wait_for(name) or not await self._answering(name):
+            return False
+        if not await self._bring(name, 'configure'):
+            return False
+        restored = await self._restore(name)
+        idle_ss = name in self._ss.values() and name != self._ss.get(self._algorithm)
+        if not idle_ss and not await self._bring(name, 'activate'):
+            return False
+        self._nodes[name].alive, self._nodes[name].misses = True, 0
+        took = time.monotonic() - lost_at
+        self.recoveries.append({'node': name, 'restored': restored, 'seconds': took})
+        log.warning(f'{name} respawned and {"configured" if idle_ss else "active"} again '
+                    f'{took:.2f} s after it was found lost ({restored})')
+        return True
+
+    async def _answering(self, name: str) -> bool:
+        """Wait until a fresh node answers get_state: its services are visible before the
+        other way round is (a new DDS participant), and a request sent too early is lost."""
+        give_up = time.monotonic() + self._timeout
+        while time.monotonic() < give_up:
+            if await self._state(name, quiet=True, timeout=0.5) is not None:
+                return True
+            await self._sleep(0.05)
+        self.get_logger().error(f'{name}: respawned but does not answer')
+        return False
+
+    async def _restore(self, name: str) -> str:
+        """Load the node's last checkpoint into its fresh replacement (inactive)."""
+        if (name == c.DS_NODE and self._ds_restore is not None
+                and self._ds_checkpoint is not None):
+            res = await self._call(self._ds_restore,
+                                   SetDeliveryStatus.Request(status=self._ds_checkpoint))
+        elif name == self._ss.get(self._algorithm) and name in self._ss_checkpoints:
+            _, set_client = self._snapshot_clients[name]
+            res = await self._call(set_client, SetSchedulerState.Request(
+                state=self._ss_checkpoints[name]))
+        else:
+            return 'no checkpoint needed'
+        if res is None or not res.success:
+            self.get_logger().error(f'{name}: checkpoint not loaded '
+                                    f'({res.message if res else "no answer"}); starting afresh')
+            return 'checkpoint refused'
+        return f'checkpoint: {res.message}'
+
+    @property
+    def algorithm(self) -> str:
+        """The algorithm in force (its SS node is the active one)."""
+        return self._algorithm
+
+    @property
+    def active_ss(self) -> str | None:
+        return self._ss.get(self._algorithm)
 
     def lost_nodes(self) -> list[str]:
         return [n for n, h in self._nodes.items() if not h.alive]
@@ -316,11 +486,14 @@ class LifecycleManagerNode(Node):
             return False
         return True
 
-    async def _state(self, name: str, quiet: bool = False) -> int | None:
-        res = await self._call(self._nodes[name].get, GetState.Request(), quiet=quiet)
+    async def _state(self, name: str, quiet: bool = False,
+                     timeout: float | None = None) -> int | None:
+        res = await self._call(self._nodes[name].get, GetState.Request(), quiet=quiet,
+                               timeout=timeout)
         return None if res is None else res.current_state.id
 
-    async def _call(self, client: Client, request: Any, quiet: bool = False) -> Any:
+    async def _call(self, client: Client, request: Any, quiet: bool = False,
+                    timeout: float | None = None) -> Any:
         waited = 0.0
         while not client.service_is_ready():
             if quiet or waited >= self._timeout:
@@ -330,7 +503,8 @@ class LifecycleManagerNode(Node):
             await self._sleep(0.02)
             waited += 0.02
         future = client.call_async(request)
-        timer = self.create_timer(self._timeout, future.cancel, callback_group=self._group)
+        timer = self.create_timer(self._timeout if timeout is None else timeout, future.cancel,
+                                  callback_group=self._group)
         try:
             result = await future
         finally:
@@ -348,6 +522,22 @@ class LifecycleManagerNode(Node):
                 future.set_result(None)
         timer = self.create_timer(seconds, done, callback_group=self._group)
         return future
+
+
+def parse_algorithm(text: str) -> tuple[str, str | None]:
+    """The algorithm an /algorithm value names, or why it names none. Accepted: FCFS, EDF
+    and FIFO (the course simulator's button), in any ASCII letter case, blanks around."""
+    if len(text) > MAX_ALGORITHM_CHARS:
+        return '', f'{len(text)} characters, more than {MAX_ALGORITHM_CHARS}'
+    value = text.strip(' \t\r\n')
+    if not value.isascii():
+        return '', 'not plain ASCII'
+    value = value.upper()
+    if value == 'FIFO':
+        value = c.FCFS
+    if value not in c.ALGORITHMS:
+        return '', f'not one of {", ".join(c.ALGORITHMS)} (or FIFO)'
+    return value, None
 
 
 def main(args: list[str] | None = None) -> None:

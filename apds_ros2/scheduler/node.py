@@ -4,17 +4,28 @@ Each SS node is one policy (the design card: swap SS nodes to swap FCFS/EDF). Bo
 configured; the lifecycle manager keeps the one /algorithm names active and, on a switch,
 moves the outgoing node's state into the incoming one through the snapshot services while
 both are inactive, so no package is lost or selected twice.
+
+Recovery (docs/reliability.md): the active SS checkpoints its state on ``~/checkpoint``
+(latched) whenever it changes; the lifecycle manager keeps the latest and loads it into a
+restarted SS before activating it. A selection the DS never received (it was down) is sent
+again: while the DS reports itself idle at the station, a package this SS dispatched that is
+still in the ECS queue was lost on the way, and is selected again (the DS ignores a repeat).
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Iterable
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.node import Node
+from rclpy.subscription import Subscription
 from std_msgs.msg import String
 
 from apds_interfaces.msg import (
     Availability,
+    DeliveryStatus,
     LockstepAck,
     PackageQueue,
     PackageRequest,
@@ -25,9 +36,44 @@ from apds_interfaces.srv import GetSchedulerState, SetSchedulerState
 from apds_ros2 import constants as c
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, guarded
-from apds_ros2.qos import qos_for
+from apds_ros2.qos import STATE, qos_for
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsSnapshot
 from apds_ros2.scheduler.policies import Package
+
+CHECKPOINT = '~/checkpoint'     # SchedulerState, latched: the active SS's state, for recovery
+JOIN_SETTLE_S = 0.25           # wall s between the inputs matching their writers and joining
+JOIN_SETTLE_PARAMETER = ('join_settle', JOIN_SETTLE_S,
+                         'wall s to wait, once every input has matched its writer, before '
+                         'joining the lockstep barrier (a respawned node is given more)')
+
+
+def join_when_settled(node: Node, gate: LockstepParticipant, inputs: Iterable[Subscription],
+                      settle_s: float = JOIN_SETTLE_S) -> None:
+    """Join the lockstep barrier once every subscription in ``inputs`` has matched a writer and
+    ``settle_s`` more has passed.
+
+    A node that joins a run under way (respawned) must be heard and must hear from the next
+    tick on: the simulator opens the next step as soon as the join arrives, so the writers must
+    already know this node's readers (DDS discovery runs both ways, and the settle time covers
+    the other way), and the latched samples the node receives on subscribing must already be
+    in: what a participant receives before it joins is the past, handed straight to the
+    callbacks, while a sample arriving after the first tick would be taken for the next
+    counted message of its topic and shift that topic by one."""
+    if not gate.lockstep:
+        return
+    subs = list(inputs)
+    state: dict[str, float | None] = {'matched_at': None}
+
+    def poll() -> None:
+        now = time.monotonic()
+        if state['matched_at'] is None:
+            if any(sub.get_publisher_count() == 0 for sub in subs):
+                return
+            state['matched_at'] = now
+        if now - state['matched_at'] >= settle_s:
+            node.destroy_timer(timer)
+            gate.join()
+    timer = node.create_timer(0.05, poll)
 
 
 def package_from_msg(msg: PackageRequest) -> Package:
@@ -76,15 +122,26 @@ class SchedulerNode(LifecycleNode):
         super().__init__(self.NODE_NAME, **kwargs)
         self._lockstep = declare(self, 'lockstep', False,
                                  'React to the simulator\'s lockstep ticks instead of /time.')
+        self._join_settle = declare(self, *JOIN_SETTLE_PARAMETER, low=0.0)
+        self._resend_after = declare(
+            self, 'resend_after', 1.0, 's: select again a package dispatched this long ago '
+            'that the DS, idle at the station, never took', low=0.0)
         self._machine = SchedulerMachine(self.ALGORITHM)
         self._queue: list[Package] | None = None
         self._available: bool | None = None
         self._gate: LockstepParticipant | None = None
         self._pub = None
         self._ready_pub = None
+        self._checkpoint_pub = None
         self._algorithm_seen = False
         self._snapshot_srvs = []
         self._bad_ids: set[int] = set()
+        self._last_queue: list[PackageRequest] = []   # the latest ECS queue, raw
+        self._ds: DeliveryStatus | None = None        # the DS's latest status
+        self._sent_at: dict[int, float] = {}          # id -> sim time this node (re)sent it
+        self._active_since: float | None = None       # sim time of the first step active
+        self._checkpoint_key: tuple | None = None
+        self.resent = 0                               # selections sent again (recovery)
 
     # --- lifecycle ------------------------------------------------------------------------
     @guarded
@@ -92,28 +149,33 @@ class SchedulerNode(LifecycleNode):
         self._machine = SchedulerMachine(self.ALGORITHM)
         self._pub = self.create_lifecycle_publisher(Selection, c.SELECTED, qos_for(c.SELECTED))
         self._ready_pub = self.create_publisher(LockstepAck, c.SS_READY, qos_for(c.SS_READY))
+        self._checkpoint_pub = self.create_publisher(SchedulerState, CHECKPOINT, STATE)
         self._snapshot_srvs = [
             self.create_service(GetSchedulerState, c.SS_GET_STATE, self._get_state),
             self.create_service(SetSchedulerState, c.SS_SET_STATE, self._set_state),
         ]
         gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
-        gate.subscribe(PackageQueue, c.REQUEST, self._on_queue)
-        gate.subscribe(Availability, c.AVAILABLE, self._on_available)
+        inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
+                  gate.subscribe(Availability, c.AVAILABLE, self._on_available),
+                  gate.subscribe(DeliveryStatus, c.DS_STATE, self._on_ds_status)]
         if self._lockstep:
             # The manager switches SS nodes between steps: it waits for our word that we are
             # done with the step in which /algorithm changed.
-            gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
-        gate.join()
+            inputs.append(gate.subscribe(String, c.ALGORITHM, self._on_algorithm))
         self._gate = gate
+        join_when_settled(self, gate, inputs, self._join_settle)
         self.get_logger().info(f'configured: {self.ALGORITHM} scheduling service')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._queue, self._available = None, None
+        self._sent_at, self._active_since = {}, None
         self.get_logger().info(
             f'active: {self.ALGORITHM} with {self._machine.pending} waiting, '
             f'AGV {"available" if self._machine.agv_available else "busy"}')
-        return super().on_activate(state)
+        result = super().on_activate(state)
+        self._checkpoint(force=True)     # what the manager would restore from now on
+        return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.get_logger().info(f'inactive: {self._machine.pending} waiting handed over')
@@ -136,10 +198,10 @@ class SchedulerNode(LifecycleNode):
         for srv in self._snapshot_srvs:
             self.destroy_service(srv)
         self._snapshot_srvs = []
-        for pub in (self._pub, self._ready_pub):
+        for pub in (self._pub, self._ready_pub, self._checkpoint_pub):
             if pub is not None:
                 self.destroy_publisher(pub)
-        self._pub = self._ready_pub = None
+        self._pub = self._ready_pub = self._checkpoint_pub = None
 
     @property
     def active(self) -> bool:
@@ -157,7 +219,14 @@ class SchedulerNode(LifecycleNode):
             response.success, response.message = False, 'refused: node is active'
             return response
         try:
-            self._machine.load(snapshot_from_msg(request.state))
+            snap = snapshot_from_msg(request.state)
+            bad = [p.id for p in snap.pending if valid_package(package_to_msg(p)) is not None]
+            if bad:
+                raise ValueError(f'waiting package(s) {bad[:5]} cannot be scheduled')
+            both = {p.id for p in snap.pending} & set(snap.dispatched_ids)
+            if both:   # selected again, they could be delivered twice
+                raise ValueError(f'package(s) {sorted(both)[:5]} both waiting and dispatched')
+            self._machine.load(snap)
         except ValueError as exc:
             response.success, response.message = False, f'refused: {exc}'
             return response
@@ -168,6 +237,7 @@ class SchedulerNode(LifecycleNode):
 
     # --- inputs and reaction ----------------------------------------------------------------
     def _on_queue(self, msg: PackageQueue) -> None:
+        self._last_queue = list(msg.packages)
         if not self.active:
             return
         queue = []
@@ -184,6 +254,9 @@ class SchedulerNode(LifecycleNode):
         if self.active:
             self._available = bool(msg.available)
 
+    def _on_ds_status(self, msg: DeliveryStatus) -> None:
+        self._ds = msg
+
     def _on_algorithm(self, msg: String) -> None:
         self._algorithm_seen = True
 
@@ -199,12 +272,21 @@ class SchedulerNode(LifecycleNode):
     def _react(self, t: float) -> None:
         if not self.active:
             return
-        if self._queue is None and self._available is None and not (
+        if self._active_since is None:
+            self._active_since = t
+        lost = self._lost_selection(t)
+        if lost is None and self._availability_lost(t):
+            self._available = True
+        if lost is None and self._queue is None and self._available is None and not (
                 self._machine.agv_available and self._machine.pending):
             return
-        inp = SsInputs(t=t, queue=self._queue, available=self._available)
+        # Sending a lost selection again is this step's selection: the machine makes none.
+        available = False if lost is not None else self._available
+        inp = SsInputs(t=t, queue=self._queue, available=available)
         self._queue, self._available = None, None
         out = self._machine.react(inp)
+        if lost is not None:
+            self._send_again(lost, t, out.pending)
         for p in out.arrived:
             self.get_logger().info(f'package {p.id} arrived at t={t:.1f} s '
                                    f'(house {p.house_number}, deadline {p.deadline:g} s)')
@@ -215,5 +297,65 @@ class SchedulerNode(LifecycleNode):
             self._gate.publish(self._pub, Selection(
                 package=package_to_msg(p), algorithm=self.ALGORITHM, pending=out.pending,
                 time=t))
+            self._sent_at[p.id] = t
             self.get_logger().info(f'selected package {p.id} for house {p.house_number} '
                                    f'at t={t:.1f} s ({out.pending} waiting)')
+        self._checkpoint(force=bool(out.arrived or out.withdrawn))
+
+    # --- recovery -------------------------------------------------------------------------
+    def _lost_selection(self, t: float) -> PackageRequest | None:
+        """A package this SS dispatched that the DS never took, or None.
+
+        Only while the DS says it is idle at the station (nothing on board, nothing kept):
+        then a dispatched package still in the ECS queue cannot be on its way, unless it was
+        sent less than ``resend_after`` ago (the DS's word about it may still be coming; a
+        package dispatched before this node was active counts as sent when it became active).
+        """
+        ds = self._ds
+        if (ds is None or ds.phase != DeliveryStatus.PHASE_AT_STATION or ds.package_id
+                or ds.waiting.id):
+            return None
+        dispatched = self._machine.dispatched
+        for p in sorted(self._last_queue, key=lambda p: p.id):
+            if p.id in dispatched and valid_package(p) is None:
+                sent = self._sent_at.get(p.id, self._active_since)
+                if t - sent >= self._resend_after - 1e-9:
+                    return p
+        return None
+
+    def _availability_lost(self, t: float) -> bool:
+        """The DS waits at the station, has said so, and nothing this SS dispatched is still
+        queued, yet this SS thinks the AGV busy: the DS's word came while this node was down
+        (a restarted SS loads a checkpoint taken before it)."""
+        ds = self._ds
+        if (self._machine.agv_available or self._available is not None or ds is None
+                or not ds.announced
+                or ds.phase != DeliveryStatus.PHASE_AT_STATION or ds.package_id or ds.waiting.id
+                or t - self._active_since < self._resend_after - 1e-9):
+            return False
+        dispatched = self._machine.dispatched
+        if any(p.id in dispatched for p in self._last_queue):
+            return False
+        self.get_logger().warning(f'the DS waits at the station but its word never came: the '
+                                  f'AGV is taken as available at t={t:.1f} s')
+        self.resent += 1
+        return True
+
+    def _send_again(self, p: PackageRequest, t: float, pending: int) -> None:
+        self._sent_at[p.id] = t
+        self.resent += 1
+        self._gate.publish(self._pub, Selection(
+            package=p, algorithm=self.ALGORITHM, pending=pending, time=t))
+        self.get_logger().warning(
+            f'package {p.id} was selected but the DS, idle at the station, never took it: '
+            f'selected again at t={t:.1f} s')
+
+    def _checkpoint(self, force: bool = False) -> None:
+        """Publish the state on ~/checkpoint if it changed (active node only)."""
+        m = self._machine
+        key = (m.pending, len(m.dispatched), m.agv_available)
+        if self._checkpoint_pub is None or not self.active or (
+                not force and key == self._checkpoint_key):
+            return
+        self._checkpoint_key = key
+        self._checkpoint_pub.publish(snapshot_to_msg(m.snapshot()))
