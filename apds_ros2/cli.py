@@ -15,9 +15,6 @@ from apds_ros2 import constants as c
 if TYPE_CHECKING:
     from apds_ros2.bringup import ApdsSystem, RunOptions
 
-if TYPE_CHECKING:
-    from apds_ros2.bringup import ApdsSystem, RunOptions
-
 COMMANDS: dict[str, tuple[str, Callable[[Sequence[str]], int]]] = {}
 
 
@@ -237,7 +234,9 @@ for _name, _summary, _module in (
         ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
          'apds_ros2.bridge.cli'),
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
-         'apds_ros2.bench_cli')):
+         'apds_ros2.bench_cli'),
+        ('soak', 'random packages, the package books audited at every step, faults injected',
+         'apds_ros2.soak')):
     COMMANDS[_name] = (_summary, _delegate(_module, f'./apds {_name}'))
 
 

@@ -5,9 +5,9 @@ A crash in one process is ``ApdsSystem.kill``: the node is taken out of the exec
 destroyed, with no transition and no goodbye. The lifecycle manager's heartbeat finds it
 lost, its respawn hook makes a fresh node of that kind, and the manager configures it, loads
 the last checkpoint the old one published and activates it. Every run is audited at every
-step by a lockstep participant (scripts/soak.py): requested = delivered + waiting + on the AGV.
+step by a lockstep participant (apds_ros2/soak.py): requested = delivered + waiting + on the AGV.
 
-The runs with crashes go through ``scripts/soak.py`` in a child process, because a node made
+The runs with crashes go through ``apds_ros2/soak.py`` in a child process, because a node made
 late in a run needs Fast DDS's intraprocess delivery off (``enable_late_joiners``), which only
 a process that has not yet created a DDS participant can choose. Crash times come from the
 fault-free run, which lockstep makes identical to the offline composition."""
@@ -28,7 +28,6 @@ from apds_ros2.bringup import ApdsSystem, RunOptions
 from apds_ros2.offline import OfflineOptions, run_offline
 
 ROOT = Path(__file__).resolve().parent.parent
-SOAK = ROOT / 'scripts' / 'soak.py'
 
 # Four packages; fault-free: picked up at 1.1, 70.0, 131.1, 272.5 s, dropped off at 29.2,
 # 101.4, 196.8, 310.0 s (FCFS). The DS says "available" at 69.7 s, the SS selects package 2
@@ -42,9 +41,9 @@ FOUR = {'name': 'four', 'algorithm': 'FCFS', 'end': {'max_time': 1500},
 
 def soak(tmp_path: Path, *args: str, scenario: dict | None = None,
          timeout: float = 240.0) -> dict:
-    """Run scripts/soak.py --ros in a child process (same ROS domain); its figures."""
+    """Run ./apds soak --ros in a child process (same ROS domain); its figures."""
     out = tmp_path / 'figures.json'
-    cmd = [sys.executable, str(SOAK), '--ros', '--json', str(out), *args]
+    cmd = [sys.executable, '-m', 'apds_ros2.soak', '--ros', '--json', str(out), *args]
     if scenario is not None:
         path = tmp_path / 'scenario.json'
         path.write_text(json.dumps(scenario))
@@ -131,7 +130,7 @@ def test_a_restored_ss_takes_the_agv_as_available_when_the_ds_waits(context):
 def test_chaos_soak_a_crash_every_40_s_with_switches_and_button_presses(tmp_path):
     """Random packages; agv, the active SS, the idle SS, ds crash in turn every 40 s; the
     scenario switches FCFS/EDF every 25 s and the Set EDF / Set FIFO buttons are pressed
-    every 35 s. (The long form: python scripts/soak.py --ros --packages 60 --kill-every 300.)"""
+    every 35 s. (The long form: ./apds soak --ros --packages 60 --kill-every 300.)"""
     f = soak(tmp_path, '--packages', '6', '--gap', '30', '--seed', '3', '--switch-every', '25',
              '--kill-every', '40', '--press-every', '35')
     assert_exactly_once(f, 6)

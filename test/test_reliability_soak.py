@@ -1,25 +1,21 @@
-"""Exactly once: soaks of random packages audited at every step (scripts/soak.py), offline on
+"""Exactly once: soaks of random packages audited at every step (apds_ros2/soak.py), offline on
 the pure composition and over the real ROS graph, and the algorithm switched 100 times in a
-run. The long soak is a command of its own: ``python scripts/soak.py --packages 1000``."""
+run. The long soak is a command of its own: ``./apds soak --packages 1000``."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import random
-import sys
 from pathlib import Path
 
 import pytest
 
 from apds_ros2 import constants as c
+from apds_ros2 import soak
 from apds_ros2.ecs import world as w
 from apds_ros2.offline import OfflineOptions, results_equal, run_offline
 
 ROOT = Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location('apds_soak', ROOT / 'scripts' / 'soak.py')
-soak = sys.modules.setdefault('apds_soak', importlib.util.module_from_spec(_spec))
-_spec.loader.exec_module(soak)
 
 # The bounded form of the long soak; APDS_SOAK_PACKAGES=1000 runs the long one here.
 OFFLINE_PACKAGES = int(os.environ.get('APDS_SOAK_PACKAGES', '80'))

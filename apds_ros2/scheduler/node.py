@@ -141,6 +141,7 @@ class SchedulerNode(LifecycleNode):
         self._sent_at: dict[int, float] = {}          # id -> sim time this node (re)sent it
         self._active_since: float | None = None       # sim time of the first step active
         self._checkpoint_key: tuple | None = None
+        self._last_t = 0.0                            # sim time of the last reaction
         self.resent = 0                               # selections sent again (recovery)
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -178,6 +179,12 @@ class SchedulerNode(LifecycleNode):
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # Inputs received since the last reaction (real time: no tick came before the switch)
+        # go into the machine unreacted to, so the snapshot handed over carries them.
+        if self._queue is not None or self._available is not None:
+            self._machine.observe(SsInputs(t=self._last_t, queue=self._queue,
+                                           available=self._available))
+            self._queue, self._available = None, None
         self.get_logger().info(f'inactive: {self._machine.pending} waiting handed over')
         return super().on_deactivate(state)
 
@@ -270,6 +277,7 @@ class SchedulerNode(LifecycleNode):
         self._react(t)
 
     def _react(self, t: float) -> None:
+        self._last_t = t
         if not self.active:
             return
         if self._active_since is None:

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Soak the APDS with random packages and audit the package books at every step.
 
 Each package requested must end up delivered exactly once. At every step of the run the
@@ -11,9 +10,9 @@ and that the queue is exactly the packages requested and not delivered, that the
 at most one package, picked up and not yet delivered, and that no package is delivered twice.
 At the end every package is delivered, once.
 
-    python scripts/soak.py --packages 1000                 # offline (the pure composition)
-    python scripts/soak.py --ros --packages 60             # the real ROS graph, lockstep
-    python scripts/soak.py --ros --packages 60 --kill-every 300 --switch-every 50
+    ./apds soak --packages 1000                 # offline (the pure composition)
+    ./apds soak --ros --packages 60             # the real ROS graph, lockstep
+    ./apds soak --ros --packages 60 --kill-every 300 --switch-every 50
 
 Offline, the soak runs ``apds_ros2.offline.run_offline`` (the same World and machines the
 nodes run, wired as the lockstep graph) with an audited World. Over ROS, an auditor node
@@ -35,8 +34,6 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
@@ -362,8 +359,8 @@ def _summary(where: str, audit: Audit, packages: int, results: dict[str, Any], w
             'refusals': results['refusals']}
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.soak') -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
     p.add_argument('--packages', type=int, default=1000)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--gap', type=float, default=60.0, help='mean s between arrivals')
