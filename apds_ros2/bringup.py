@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from apds_ros2 import constants as c
+from apds_ros2.node_support import destroy_node
 
 MODES = ('lockstep', 'realtime')
 KILL_GRACE_S = 0.2          # ApdsSystem.kill: wall s between removing a node and destroying it
@@ -258,7 +259,7 @@ class ApdsSystem:
     def _destroy(self, node: Node) -> None:
         if not any(n is node for n in self._destroyed):
             self._destroyed.append(node)
-            node.destroy_node()
+            destroy_node(node)
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)

@@ -64,6 +64,16 @@ def guarded(method: Transition) -> Transition:
 EXECUTOR_ENV = 'APDS_EXECUTOR'   # 'events' (default) or 'single'
 
 
+def destroy_node(node: Node) -> None:
+    """Destroy ``node``, its lifecycle services too: on rclpy 7.1 ``destroy_node`` leaves a
+    LifecycleNode's state machine (get_state, change_state, ...) in the graph, where the ghost
+    of a crashed node would sit beside the one respawned in its place."""
+    machine = getattr(node, '_state_machine', None)
+    node.destroy_node()
+    if machine is not None:
+        machine.destroy_when_not_in_use()
+
+
 def make_executor(kind: str | None = None) -> Any:
     """The executor the project uses: rclpy.experimental.EventsExecutor, ~4x faster than
     SingleThreadedExecutor here (bench/), or the latter with kind 'single'."""
@@ -93,5 +103,5 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         pass
     finally:
         if node is not None:
-            node.destroy_node()
+            destroy_node(node)
         rclpy.try_shutdown()

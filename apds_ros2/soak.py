@@ -278,7 +278,8 @@ def make_auditor(system: Any, faults: Faults) -> Any:
 
 def run_ros(scenario: dict[str, Any], faults: Faults | None = None, timeout: float = 1800.0,
             heartbeat: float = 0.2, context: Any = None,
-            sim_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+            sim_overrides: dict[str, Any] | None = None,
+            controller: str = 'spec') -> dict[str, Any]:
     """One audited run of ``scenario`` over the real ROS graph (one process, lockstep,
     EventsExecutor), with ``faults`` injected; the figures, or AuditError. Crashes late in a
     run need ``apds_ros2.bringup.enable_late_joiners()`` called first (``main`` does)."""
@@ -300,6 +301,7 @@ def run_ros(scenario: dict[str, Any], faults: Faults | None = None, timeout: flo
         path.write_text(json.dumps(scenario))          # JSON is YAML
         system = ApdsSystem(RunOptions(
             scenario=str(path), timeout=timeout, executor='events',
+            agv_overrides={'controller': controller},
             sim_overrides={'lockstep_participants': [*DEFAULT_PARTICIPANTS, AUDITOR],
                            **(sim_overrides or {})}), context)
         auditor = make_auditor(system, faults)
@@ -340,9 +342,11 @@ def run_ros(scenario: dict[str, Any], faults: Faults | None = None, timeout: flo
 
 
 def soak_ros(packages: int, seed: int = 1, mean_gap: float = 60.0, switch_every: float = 0.0,
-             faults: Faults | None = None, timeout: float = 1800.0) -> dict[str, Any]:
+             faults: Faults | None = None, timeout: float = 7200.0,
+             controller: str = 'spec') -> dict[str, Any]:
     """The soak over the real ROS graph."""
-    out = run_ros(make_scenario(packages, seed, mean_gap, switch_every), faults, timeout)
+    out = run_ros(make_scenario(packages, seed, mean_gap, switch_every), faults, timeout,
+                  controller=controller)
     out.pop('results')
     return out
 
@@ -378,7 +382,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.soak') 
                    help='--ros: press Set EDF / Set FIFO (/ecs/set_edf, /ecs/set_fcfs) in turn '
                         'every so many simulated s (0: none)')
     p.add_argument('--controller', default='spec', choices=('spec', 'tracker'),
-                   help='offline: the AGV controller')
+                   help='the AGV controller (docs/agv.md)')
     p.add_argument('--json', default='', help='also write the figures here')
     a = p.parse_args(argv)
     if a.ros:
@@ -393,7 +397,8 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.soak') 
             out = run_ros(yaml.safe_load(Path(a.scenario).read_text()), faults)
             out.pop('results')
         elif a.ros:
-            out = soak_ros(a.packages, a.seed, a.gap, a.switch_every, faults)
+            out = soak_ros(a.packages, a.seed, a.gap, a.switch_every, faults,
+                           controller=a.controller)
         else:
             out = soak_offline(a.packages, a.seed, a.gap, a.switch_every, a.controller)
     except AuditError as exc:
