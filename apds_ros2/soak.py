@@ -219,6 +219,8 @@ def make_auditor(system: Any, faults: Faults) -> Any:
             self.queue: list[int] = []
             self.changed = True
             self.kills: list[tuple[float, str]] = []
+            self.outages: list[float] = []   # wall s from each kill to the next step after
+            self._killed_at: float | None = None   # its recovery (the world waits meanwhile)
             self.presses = 0
             self._plan = sorted(faults.kills)
             self._next_kill = faults.kill_every or None
@@ -245,6 +247,10 @@ def make_auditor(system: Any, faults: Faults) -> Any:
 
         def step(self, k: int, t: float) -> None:
             self.audit.steps += 1
+            if (self._killed_at is not None
+                    and len(system.manager.recoveries) >= len(self.kills)):
+                self.outages.append(time.monotonic() - self._killed_at)
+                self._killed_at = None
             if self.changed and self.error is None:
                 self.changed = False
                 try:
@@ -270,6 +276,7 @@ def make_auditor(system: Any, faults: Faults) -> Any:
             if not force and (system.manager.busy or system.manager.lost_nodes()):
                 return False              # one fault at a time: try again at the next step
             self.kills.append((round(t, 1), name))
+            self._killed_at = time.monotonic()
             system.kill(name)
             return True
 
@@ -321,6 +328,7 @@ def run_ros(scenario: dict[str, Any], faults: Faults | None = None, timeout: flo
             extra = {
                 'kills': auditor.kills, 'recoveries': len(recoveries),
                 'recovered': [r['node'] for r in recoveries],
+                'outage_s_max': round(max(auditor.outages, default=0.0), 3),
                 'recovery_s_max': round(max((r['seconds'] for r in recoveries),
                                             default=0.0), 3),
                 'switches_done': system.manager.switches, 'button_presses': auditor.presses,

@@ -77,6 +77,7 @@ def test_each_node_crashed_mid_delivery_comes_back(tmp_path):
     assert [name for _, name in f['kills']] == ['ds', 'agv', 'ss_fcfs', 'ss_edf', 'ds']
     assert sorted(f['recovered']) == sorted(['ds', 'agv', 'ss_fcfs', 'ss_edf', 'ds'])
     assert f['recovery_s_max'] < 5.0, 'the manager brings a node back within seconds'
+    assert 0.0 < f['outage_s_max'] < 10.0, 'from the crash to the next step, bounded'
     assert f['lockstep_dropped'] == [], 'back before the lockstep ack timeout'
     # The AGV came back standing, ignored the latched command of its predecessor, and the DS
     # sent it on its way again.
