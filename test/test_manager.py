@@ -1,11 +1,13 @@
 """The lifecycle manager over real DDS: ordered bring-up, the FCFS/EDF switch with the queue
-handed over, teardown, and a lost node noticed. Real time, no simulator: the SS nodes are fed
-by a test node publishing /request and /apds/available."""
+handed over, teardown, a lost node noticed, and one restarted from outside (respawn:
+external) brought up again. Real time, no simulator: the SS nodes are fed by a test node
+publishing /request and /apds/available."""
 
 from __future__ import annotations
 
 import time
 
+import pytest
 from lifecycle_msgs.msg import State
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -105,3 +107,46 @@ def test_teardown_reverse_and_lost_node(context, spinning):
     spinning.executor.remove_node(nodes['ds'])
     nodes['ds'].destroy_node()
     wait_until(lambda: manager.lost_nodes() == ['ds'], timeout=10.0, what='ds noticed lost')
+
+
+def test_respawn_must_be_none_or_external(context):
+    with pytest.raises(ValueError, match='respawn must be one of'):
+        LifecycleManagerNode(context=context,
+                             parameter_overrides=[Parameter('respawn', value='sometimes')])
+
+
+def test_external_respawn_waits_for_the_restarted_node(context, spinning):
+    """respawn: external (one process per node): the manager does not make the node, it waits
+    for whoever restarts it, then configures, restores and activates the fresh one."""
+    nodes, manager = make_system(context, spinning, respawn='external', heartbeat_period=0.2,
+                                 transition_timeout=2.0)
+    wait_until(lambda: manager.active, what='manager active')
+    spinning.executor.remove_node(nodes['ds'])
+    nodes['ds'].destroy_node()
+    wait_until(lambda: manager.lost_nodes() == ['ds'], what='ds noticed lost')
+    time.sleep(0.5)
+    assert manager.lost_nodes() == ['ds'] and not manager.recoveries, 'waits for the restart'
+    fresh = DeliveryNode(context=context)
+    spinning.add(fresh)
+    wait_until(lambda: manager.recoveries, timeout=15.0, what='ds brought back')
+    assert lifecycle_id(fresh) == State.PRIMARY_STATE_ACTIVE
+    assert manager.lost_nodes() == [] and manager.recoveries[0]['node'] == c.DS_NODE
+    assert manager.recoveries[0]['answered_s'] <= manager.recoveries[0]['seconds']
+
+
+def test_a_node_restarted_before_it_is_missed_is_brought_up_again(context, spinning):
+    """A restart quicker than the heartbeat's misses: the fresh node answers, unconfigured,
+    while the APDS is up; the manager takes it for lost at once and brings it up (the idle
+    SS: configured only)."""
+    nodes, manager = make_system(context, spinning, respawn='external', heartbeat_period=0.2,
+                                 transition_timeout=2.0)
+    wait_until(lambda: manager.active, what='manager active')
+    spinning.executor.remove_node(nodes['ss_edf'])
+    nodes['ss_edf'].destroy_node()
+    fresh = EdfSchedulerNode(context=context)
+    spinning.add(fresh)
+    wait_until(lambda: manager.recoveries, timeout=15.0, what='ss_edf brought back')
+    assert manager.recoveries[0]['node'] == c.SS_EDF_NODE
+    assert lifecycle_id(fresh) == State.PRIMARY_STATE_INACTIVE
+    assert lifecycle_id(nodes['ss_fcfs']) == State.PRIMARY_STATE_ACTIVE
+    assert manager.lost_nodes() == [] and manager.algorithm == c.FCFS

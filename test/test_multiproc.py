@@ -11,8 +11,18 @@ import yaml
 
 from apds_ros2 import constants as c
 from apds_ros2.bench_cli import lock_free_domain
-from apds_ros2.bringup import RunOptions, run_once
-from apds_ros2.multiproc import NODES, ProcessOptions, commands, run_processes
+from apds_ros2.bringup import RESPAWN_JOIN_SETTLE_S, RunOptions, run_once
+from apds_ros2.multiproc import (
+    NODES,
+    RESPAWNABLE,
+    SUPERVISOR,
+    ProcessOptions,
+    Restart,
+    commands,
+    manager_marks,
+    match_marks,
+    run_processes,
+)
 
 # Two packages, the second with the earlier deadline, and a switch to EDF between them: the
 # barrier, both SS nodes, the manager's hand-over and a pick-up all happen in 25 sim s.
@@ -81,3 +91,48 @@ def test_multiprocess_lockstep_gives_the_in_process_results_byte_for_byte(
         assert p.ended_by in ('sigint', 'sigkill'), (p.node, p.ended_by, p.returncode)
         assert p.maxrss_kib > 0
     assert run.stepping is not None and run.first_step is not None
+
+
+def test_respawn_command_lines(scenario: str) -> None:
+    """respawn: the manager is told the nodes come back by themselves, and a restarted APDS
+    node joins with the in-process respawn's join_settle; nothing else changes."""
+    o = ProcessOptions(scenario=scenario, respawn=True,
+                       manager_overrides={'heartbeat_period': 0.2})
+    first = dict(commands(o, '/tmp/r.json'))
+    again = dict(commands(o, '/tmp/r.json', restart=True))
+    assert 'respawn:=external' in first[c.MANAGER_NODE]
+    assert 'heartbeat_period:=0.2' in first[c.MANAGER_NODE]
+    assert 'respawn:=external' not in dict(commands(ProcessOptions(), '/r.json'))[c.MANAGER_NODE]
+    for node in RESPAWNABLE:
+        assert again[node] == [*first[node], '-p', f'join_settle:={RESPAWN_JOIN_SETTLE_S!r}']
+    for node in (c.SIM_NODE, c.MANAGER_NODE):
+        assert again[node] == first[node]
+    with pytest.raises(ValueError, match='kills'):
+        ProcessOptions(kills=[(10.0, c.MANAGER_NODE)])
+    # Kills are timed by the supervisor as a member of the barrier.
+    killing = dict(commands(ProcessOptions(respawn=True, kills=[(5.0, c.DS_NODE)]), '/r.json'))
+    assert ('lockstep_participants:=[agv, ss_fcfs, ss_edf, ds, apds_lifecycle_manager, '
+            f'{SUPERVISOR}]') in killing[c.SIM_NODE]
+    assert not any('lockstep_participants' in a for a in first[c.SIM_NODE])
+
+
+def test_the_manager_log_says_when_a_node_was_noticed_and_back(tmp_path: Path) -> None:
+    log = tmp_path / 'manager.log'
+    lines = [(100.0, 'ERROR', 'ds does not answer: lost'),
+             (101.0, 'INFO', 'ds: waiting up to 30 s for it to be restarted'),
+             (103.5, 'WARN', 'ds respawned and active again 3.50 s after it was found lost'),
+             (110.0, 'ERROR', 'ss_edf answers unconfigured (restarted): lost'),
+             (111.0, 'WARN', 'ss_edf respawned and configured again 1.00 s after it was found '
+                             'lost')]
+    log.write_text(''.join(f'[{sev}] [{t:.6f}] [{c.MANAGER_NODE}]: {msg}\n'
+                           for t, sev, msg in lines) + '--- multiproc: a marker ---\n')
+    marks = manager_marks(log)
+    assert [(n, k) for _, n, k in marks] == [('ds', 'lost'), ('ds', 'back'),
+                                             ('ss_edf', 'lost'), ('ss_edf', 'back')]
+    ds = Restart(node='ds', old_pid=1, returncode=-9, ended_at=99.01, killed_at=99.0)
+    edf = Restart(node='ss_edf', old_pid=2, returncode=1, ended_at=109.5)
+    late = Restart(node='ds', old_pid=3, returncode=-9, ended_at=120.0, killed_at=120.0)
+    match_marks([ds, edf, late], marks)
+    assert ds.noticed_s == pytest.approx(1.0) and ds.recovered_s == pytest.approx(4.5)
+    assert edf.noticed_s == pytest.approx(0.5) and edf.recovered_s == pytest.approx(1.5)
+    assert late.lost_at is None and late.recovered_s is None

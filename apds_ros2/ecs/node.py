@@ -434,8 +434,7 @@ class EcsSimNode(Node):
         waited = time.monotonic() - self._tick_wall
         if waited > 2 * self.config.lockstep_ack_timeout:
             self.get_logger().warning(
-                f'lockstep: step {co.step} open for {waited:.0f} s waiting for '
-                f'{", ".join(sorted(co.members)) or "no one"} or for messages they counted',
+                f'lockstep: step {co.step} open for {waited:.0f} s: {co.stall_report()}',
                 throttle_duration_sec=5.0)
 
     def _on_dropped(self, name: str, reason: str) -> None:

@@ -147,6 +147,16 @@ class LockstepCoordinator:
     def step(self) -> int:
         return self._step
 
+    def stall_report(self) -> str:
+        """Why the open step does not close: members yet to ack, messages counted not here."""
+        waiting = sorted(set(self.members) - self._acked)
+        totals = self.totals()
+        short = {t: totals.get(t, 0) - self._delivered[t] - len(self._buffer[t])
+                 for t in self._gated}
+        short = {t: n for t, n in short.items() if n > 0}
+        return (f'no ack yet from {", ".join(waiting) or "no one"}; messages counted but not '
+                f'received: {short or "none"}')
+
     def _on_ack(self, ack: LockstepAck) -> None:
         name = ack.node
         counts = dict(zip(ack.topics, ack.counts, strict=True))

@@ -15,6 +15,11 @@ Given a ``respawn`` hook (``ApdsSystem.respawn`` in one process), the manager ha
 of that kind made, configures it, loads the last checkpoint the old one published (the DS's
 /apds/ds/state, the active SS's ~/checkpoint, both kept here because a latched sample dies
 with its writer), and activates it as at bring-up; in lockstep it holds the step meanwhile.
+With ``respawn: external`` (one process per node, apds_ros2/multiproc.py) whoever started the
+node restarts its process, as launch's ``respawn`` does, and the manager only waits for the
+fresh node to answer before doing the same. A node that answers *unconfigured* while the APDS
+is up was restarted behind the manager's back (it may be back before the heartbeat misses it):
+it is lost at once and brought back the same way.
 An /algorithm value that is not FCFS or EDF is refused with its reason on /apds/events.
 """
 
@@ -48,6 +53,9 @@ from apds_ros2.qos import EVENT, STATE, qos_for
 APDS_EVENTS = '/apds/events'    # SimEvent: inputs the APDS refused, with the reason
 MAX_ALGORITHM_CHARS = 16        # an /algorithm value longer than this is refused unread
 Respawn = Callable[[str], bool]  # make a fresh node of that name and spin it; False: cannot
+RESPAWN_NONE = 'none'           # nothing restarts a lost node (unless a hook is given in code)
+RESPAWN_EXTERNAL = 'external'   # its process is restarted from outside: wait for it
+RESPAWN_MODES = (RESPAWN_NONE, RESPAWN_EXTERNAL)
 
 _LABEL = {State.PRIMARY_STATE_UNCONFIGURED: 'unconfigured', State.PRIMARY_STATE_INACTIVE:
           'inactive', State.PRIMARY_STATE_ACTIVE: 'active', State.PRIMARY_STATE_FINALIZED:
@@ -88,7 +96,6 @@ class LifecycleManagerNode(Node):
 
     def __init__(self, *, respawn: Respawn | None = None, **kwargs) -> None:
         super().__init__(c.MANAGER_NODE, **kwargs)
-        self._respawn = respawn
         self._names: list[str] = declare(
             self, 'node_names', [c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE],
             'Managed nodes in bring-up order (teardown is the reverse).')
@@ -107,8 +114,23 @@ class LifecycleManagerNode(Node):
             low=0.0)
         self._heartbeat_misses = declare(
             self, 'heartbeat_misses', 2, 'health checks in a row a node must miss to be lost')
+        respawn_mode = declare(
+            self, 'respawn', RESPAWN_NONE,
+            "How a lost node comes back: 'none' (it does not, unless the code that made this "
+            "manager gave it a respawn hook) or 'external' (its process is restarted from "
+            'outside, e.g. by multiproc\'s supervisor: wait for it, then bring it up)',
+            read_only=True)
+        self._respawn_timeout = declare(
+            self, 'respawn_timeout', 30.0,
+            "wall s to wait for a node restarted from outside to answer ('external')", low=0.0)
         if self._algorithm not in c.ALGORITHMS:
             raise ValueError(f'algorithm must be one of {c.ALGORITHMS}, not {self._algorithm!r}')
+        if respawn_mode not in RESPAWN_MODES:
+            raise ValueError(f'respawn must be one of {RESPAWN_MODES}, not {respawn_mode!r}')
+        external = respawn is None and respawn_mode == RESPAWN_EXTERNAL
+        self._respawn = self._await_restart if external else respawn
+        # wall s a respawned node may take to answer: a process restart takes seconds more
+        self._respawn_wait = self._respawn_timeout if external else self._timeout
         self._group = MutuallyExclusiveCallbackGroup()
         self._nodes = {n: ManagedNode(self, n, self._group) for n in self._names}
         self._ss = {alg: name for alg, name in c.SS_NODE_FOR.items() if name in self._nodes}
@@ -313,7 +335,15 @@ class LifecycleManagerNode(Node):
         lost = []
         for name, handle in self._nodes.items():
             state = await self._state(name, quiet=True, timeout=self._heartbeat_timeout)
-            handle.misses = 0 if state is not None else handle.misses + 1
+            why = 'does not answer'
+            if state is None:
+                handle.misses += 1
+            elif self.active and state == State.PRIMARY_STATE_UNCONFIGURED:
+                # Restarted since bring-up, with none of its predecessor's state: lost now.
+                handle.misses = max(1, self._heartbeat_misses)
+                why = 'answers unconfigured (restarted)'
+            else:
+                handle.misses = 0
             alive = handle.misses < max(1, self._heartbeat_misses)
             if alive != handle.alive:
                 handle.alive = alive
@@ -321,7 +351,7 @@ class LifecycleManagerNode(Node):
                     self.get_logger().info(f'{name} answers again')
                 else:
                     self._lost_at[name] = time.monotonic()
-                    self.get_logger().error(f'{name} does not answer: lost')
+                    self.get_logger().error(f'{name} {why}: lost')
             if not handle.alive:
                 lost.append(name)
         if lost and self._respawn is not None and self.active and not self.busy:
@@ -373,31 +403,59 @@ class LifecycleManagerNode(Node):
         if not made:
             log.error(f'{name}: cannot be respawned')
             return False
-        if not await self._wait_for(name) or not await self._answering(name):
+        if not await self._wait_for(name, self._respawn_wait):
             return False
+        state = await self._answering(name, self._respawn_wait)
+        if state is None:
+            return False
+        answered = time.monotonic() - lost_at
+        if state != State.PRIMARY_STATE_UNCONFIGURED and self._as_brought_up(name, state):
+            # Not restarted after all: it was only slow to answer, and is as it should be.
+            self._nodes[name].alive, self._nodes[name].misses = True, 0
+            log.info(f'{name} answers again, {_LABEL.get(state, state)}')
+            return True
         if not await self._bring(name, 'configure'):
             return False
         restored = await self._restore(name)
-        idle_ss = name in self._ss.values() and name != self._ss.get(self._algorithm)
+        idle_ss = self._idle_ss(name)
         if not idle_ss and not await self._bring(name, 'activate'):
             return False
         self._nodes[name].alive, self._nodes[name].misses = True, 0
         took = time.monotonic() - lost_at
-        self.recoveries.append({'node': name, 'restored': restored, 'seconds': took})
+        self.recoveries.append({'node': name, 'restored': restored, 'seconds': took,
+                                'answered_s': answered})
         log.warning(f'{name} respawned and {"configured" if idle_ss else "active"} again '
-                    f'{took:.2f} s after it was found lost ({restored})')
+                    f'{took:.2f} s after it was found lost (answered after {answered:.2f} s; '
+                    f'{restored})')
         return True
 
-    async def _answering(self, name: str) -> bool:
-        """Wait until a fresh node answers get_state: its services are visible before the
-        other way round is (a new DDS participant), and a request sent too early is lost."""
-        give_up = time.monotonic() + self._timeout
+    def _await_restart(self, name: str) -> bool:
+        """The respawn hook of ``respawn: external``: the node's process is restarted by
+        whoever started it; ``_recover_one`` waits for the fresh node to answer."""
+        self.get_logger().info(f'{name}: waiting up to {self._respawn_timeout:.0f} s for it '
+                               'to be restarted')
+        return True
+
+    def _idle_ss(self, name: str) -> bool:
+        return name in self._ss.values() and name != self._ss.get(self._algorithm)
+
+    def _as_brought_up(self, name: str, state: int) -> bool:
+        """Whether ``state`` is the one bring-up leaves ``name`` in (inactive: the idle SS)."""
+        idle = self._idle_ss(name)
+        return state == (State.PRIMARY_STATE_INACTIVE if idle else State.PRIMARY_STATE_ACTIVE)
+
+    async def _answering(self, name: str, timeout: float) -> int | None:
+        """Wait until a fresh node answers get_state; its state. Its services are visible
+        before the other way round is (a new DDS participant), and a request sent too early
+        is lost; and a dead process's services stay visible until its DDS lease runs out."""
+        give_up = time.monotonic() + timeout
         while time.monotonic() < give_up:
-            if await self._state(name, quiet=True, timeout=0.5) is not None:
-                return True
+            state = await self._state(name, quiet=True, timeout=0.5)
+            if state is not None:
+                return state
             await self._sleep(0.05)
         self.get_logger().error(f'{name}: respawned but does not answer')
-        return False
+        return None
 
     async def _restore(self, name: str) -> str:
         """Load the node's last checkpoint into its fresh replacement (inactive)."""
@@ -454,11 +512,11 @@ class LifecycleManagerNode(Node):
         return response
 
     # --- transition plumbing -------------------------------------------------------------
-    async def _wait_for(self, name: str) -> bool:
+    async def _wait_for(self, name: str, timeout: float | None = None) -> bool:
         handle = self._nodes[name]
         waited = 0.0
         while not (handle.change.service_is_ready() and handle.get.service_is_ready()):
-            if waited >= self._timeout:
+            if waited >= (self._timeout if timeout is None else timeout):
                 self.get_logger().error(f'{name}: lifecycle services not found')
                 return False
             await self._sleep(0.05)
