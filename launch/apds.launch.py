@@ -4,8 +4,11 @@
     ros2 launch apds_ros2 apds.launch.py sim:=false      # for an external simulator
     ros2 launch apds_ros2 apds.launch.py mode:=lockstep  # deterministic, as fast as possible
 
-These machines have no `launch` package (it is not on PyPI); `./apds run --processes` starts
-the same processes without it.
+The four managed APDS nodes are respawned when their process dies (launch's ``respawn``),
+and the lifecycle manager, told so (``respawn: external``), waits for each, configures it,
+restores its checkpoint and activates it (docs/reliability.md). These machines have no
+`launch` package (it is not on PyPI); ``python -m apds_ros2.multiproc --respawn`` starts and
+supervises the same processes without it.
 """
 
 from launch import LaunchDescription
@@ -15,7 +18,9 @@ from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, Pyth
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
-APDS_NODES = ('agv_node', 'ss_fcfs_node', 'ss_edf_node', 'ds_node', 'lifecycle_manager')
+MANAGED = ('agv_node', 'ss_fcfs_node', 'ss_edf_node', 'ds_node')
+RESPAWN_DELAY_S = 0.5      # between a process ending and its restart
+JOIN_SETTLE_S = 0.5        # a (re)started node's wait before joining the lockstep barrier
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -23,8 +28,12 @@ def generate_launch_description() -> LaunchDescription:
     mode = LaunchConfiguration('mode')
     lockstep = {'lockstep': PythonExpression(["'", mode, "' == 'lockstep'"])}
     apds_params = [PathJoinSubstitution([config, 'apds.yaml']), lockstep]
-    nodes = [Node(package='apds_ros2', executable=exe, output='screen', parameters=apds_params)
-             for exe in APDS_NODES]
+    nodes = [Node(package='apds_ros2', executable=exe, output='screen', respawn=True,
+                  respawn_delay=RESPAWN_DELAY_S,
+                  parameters=[*apds_params, {'join_settle': JOIN_SETTLE_S}])
+             for exe in MANAGED]
+    nodes.append(Node(package='apds_ros2', executable='lifecycle_manager', output='screen',
+                      parameters=[*apds_params, {'respawn': 'external'}]))
     sim = Node(package='apds_ros2', executable='ecs_sim', output='screen',
                condition=IfCondition(LaunchConfiguration('sim')),
                parameters=[PathJoinSubstitution([config, 'ecs_sim.yaml']), {'mode': mode}])
