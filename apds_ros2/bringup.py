@@ -314,3 +314,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         return
     if results is not None and args.results:
         print(f'results written to {os.path.abspath(args.results)}')
+
+
+if __name__ == '__main__':
+    main()

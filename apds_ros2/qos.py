@@ -7,6 +7,11 @@ Three kinds (docs/architecture.md has the table):
 * EVENT: every message counts exactly once and must not be replayed to a late joiner
   (pickups, deliveries, selections, new requests, simulator events): reliable + volatile,
   deep enough that a burst is never dropped.
+* INBOX: requests from outside that must each be answered (/addRequest): reliable + volatile,
+  keep all. A burst larger than any depth (a client adding hundreds of packages while the
+  simulator is busy) is held, and the writer is slowed by reliability's flow control rather
+  than older requests being pushed out of the reader unanswered. The simulator bounds what it
+  holds per step itself (ecs/node.py MAX_PENDING_ADDS) and refuses the rest with a reason.
 * STREAM: periodic samples (sensors, velocities, time, ticks): reliable + volatile, depth 10.
   Reliable rather than best-effort because lockstep mode counts every message
   (``apds_ros2.lockstep``); at 10-20 Hz on one host reliability costs nothing measurable.
@@ -22,6 +27,9 @@ STATE = QoSProfile(
 EVENT = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=100,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+INBOX = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 STREAM = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -32,7 +40,7 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     c.CMD: STATE,
     c.AVAILABLE: STATE,
     c.DS_STATE: STATE,
-    c.ADD_REQUEST: EVENT,
+    c.ADD_REQUEST: INBOX,
     c.PICKUP: EVENT,
     c.DELIVERED: EVENT,
     c.SELECTED: EVENT,

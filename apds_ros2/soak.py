@@ -393,12 +393,12 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.soak') 
                    help='the AGV controller (docs/agv.md)')
     p.add_argument('--json', default='', help='also write the figures here')
     a = p.parse_args(argv)
-    if a.ros:
-        from apds_ros2.bringup import enable_late_joiners
-        enable_late_joiners()     # before the first DDS participant: respawns late in a run
     faults = Faults(kills=[(float(t), name) for t, name in
                            (item.split(':') for item in a.kill.split(',') if item)],
                     kill_every=a.kill_every, press_every=a.press_every)
+    if a.ros and (faults.kills or faults.kill_every):
+        from apds_ros2.bringup import enable_late_joiners
+        enable_late_joiners()     # before the first DDS participant: respawns late in a run
     try:
         if a.ros and a.scenario:
             import yaml
