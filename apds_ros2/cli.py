@@ -236,7 +236,9 @@ for _name, _summary, _module in (
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
          'apds_ros2.bench_cli'),
         ('soak', 'random packages, the package books audited at every step, faults injected',
-         'apds_ros2.soak')):
+         'apds_ros2.soak'),
+        ('flood', '10,000 malformed requests on the ros_shim endpoint; nothing may give way',
+         'apds_ros2.shim.flood')):
     COMMANDS[_name] = (_summary, _delegate(_module, f'./apds {_name}'))
 
 

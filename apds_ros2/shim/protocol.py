@@ -54,7 +54,10 @@ ADD_REQUIRED = ('houseNumber', 'delivery_time', 'deadline')
 ALGORITHM_NAMES = {'FCFS': c.FCFS, 'FIFO': c.FCFS, 'EDF': c.EDF}
 
 VEHICLE_PREFIX = '/1/'     # a later course variant namespaces vehicle 1's topics
-MAX_ID = 2 ** 32 - 1
+MAX_ID = 2 ** 32 - 1       # ids and house numbers are uint32 in the ROS messages
+MAX_REPORT_TIME_S = 1e7    # a /pickup or /delivered 'time' beyond this is a mistake (the
+                           # simulator's own bound on times, ecs/world.py MAX_TIME_S)
+SHOWN = 80                 # characters of a client's text quoted back in a reason
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,13 @@ class ProtocolError(ValueError):
         self.reason = reason
 
 
+def show(value: Any) -> str:
+    """A client's value quoted in a reason: repr (non-printables escaped), at most SHOWN
+    characters, so that a 64 KiB value does not come back as a 64 KiB error."""
+    text = repr(value)
+    return text if len(text) <= SHOWN else f'{text[:SHOWN]}... ({len(text)} characters)'
+
+
 def topic_table() -> dict[str, str]:
     """``GET /``: every topic served, with its type name (vehicle topics also under /1/)."""
     table = {name: TABLE_NAME[t.kind] for name, t in TOPICS.items()}
@@ -111,19 +121,19 @@ def resolve_topic(path: str) -> Topic:
     """The topic a request path names: '/1/AGVxVelocity' is vehicle 1's '/AGVxVelocity'."""
     name = path.rstrip('/') or '/'
     if not _TOPIC_RE.match(name):
-        raise ProtocolError(400, f'{path!r} is not a topic name (/name or /1/name)')
+        raise ProtocolError(400, f'{show(path)} is not a topic name (/name or /1/name)')
     if name.startswith(VEHICLE_PREFIX):
         base = name[len(VEHICLE_PREFIX) - 1:]
         topic = TOPICS.get(base)
         if topic is None or not topic.vehicle:
-            raise ProtocolError(404, f'no vehicle topic {base} (vehicle topics: '
+            raise ProtocolError(404, f'no vehicle topic {base[:SHOWN]} (vehicle topics: '
                                      f'{", ".join(n for n, t in TOPICS.items() if t.vehicle)})')
         return topic
     if re.match(r'^/\d+/', name):
-        raise ProtocolError(404, f'{name}: this simulator has one vehicle, /1/')
+        raise ProtocolError(404, f'{name[:SHOWN]}: this simulator has one vehicle, /1/')
     topic = TOPICS.get(name)
     if topic is None:
-        raise ProtocolError(404, f'no topic {name} (GET / lists them: '
+        raise ProtocolError(404, f'no topic {name[:SHOWN]} (GET / lists them: '
                                  f'{", ".join(TOPICS)})')
     return topic
 
@@ -189,10 +199,11 @@ def parse_query(pairs: list[tuple[str, str]], topic: Topic) -> tuple[str, Any]:
         raise ProtocolError(400, f'no value: {usage}')
     names = list(dict.fromkeys(k for k, _ in pairs))
     if len(names) > 1:
-        raise ProtocolError(400, f'one type name expected, got {", ".join(names)}: {usage}')
+        raise ProtocolError(400, f'one type name expected, got '
+                                 f'{show(", ".join(names))}: {usage}')
     name = names[0]
     if name not in accepted_names(topic):
-        raise ProtocolError(400, f'type {name!r} does not fit {topic.name} '
+        raise ProtocolError(400, f'type {show(name)} does not fit {topic.name} '
                                  f'({TABLE_NAME[topic.kind]}; accepted: '
                                  f'{", ".join(sorted(accepted_names(topic)))})')
     values = [v for _, v in pairs]
@@ -212,19 +223,54 @@ def _example(topic: Topic) -> str:
 
 
 def _keys_only(values: list[str], topic: Topic) -> str:
-    return (f'{topic.name} got only the keys of a dictionary ({", ".join(values)}): the HTTP '
+    return (f'{topic.name} got only the keys of a dictionary ({show(", ".join(values))}): the HTTP '
             f'client sends a dict given un-encoded as its keys alone. JSON-encode it first '
             f'(json.dumps), e.g. POST {_example(topic)}')
 
 
-def _json(text: str) -> Any:
+def _json(text: str, strict: bool = False) -> Any:
+    """``text`` decoded as JSON, or _NOT_JSON. ``strict``: an object with a key twice is an
+    error (which of the two did the sender mean?), raised as ProtocolError."""
     try:
-        return json.loads(text)
-    except (ValueError, RecursionError):
+        return json.loads(text, object_pairs_hook=_unique_keys if strict else None)
+    except (ValueError, RecursionError):   # ValueError: also an integer of > 4300 digits
         return _NOT_JSON
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKeyError(k)
+        out[k] = v
+    return out
+
+
+class _DuplicateKeyError(ValueError):
+    pass
+
+
 _NOT_JSON = object()
+
+
+def _posted_json(text: str) -> Any:
+    try:
+        return _json(text, strict=True)
+    except _DuplicateKeyError as exc:
+        raise ProtocolError(400, f'the dictionary has the key {show(exc.args[0])} more than '
+                                 f'once') from None
+
+
+def _finite(v: Any) -> float | None:
+    """``v`` as a finite float, or None (bools, non-numbers, NaN, infinities, and integers
+    too large for a float are all None)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    try:
+        x = float(v)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
 
 
 def decode_value(topic: Topic, name: str, text: str) -> Any:
@@ -236,7 +282,7 @@ def decode_value(topic: Topic, name: str, text: str) -> Any:
         s = data if isinstance(data, str) else text
         return s
     if topic.kind == DICTIONARY:
-        data = _json(text)
+        data = _posted_json(text)
         if isinstance(data, dict):
             return data
         numeric = isinstance(data, (int, float)) and not isinstance(data, bool)
@@ -244,8 +290,8 @@ def decode_value(topic: Topic, name: str, text: str) -> Any:
             return {'id': package_id(data if data is not _NOT_JSON else text)}
         if data is _NOT_JSON and re.match(r'^[A-Za-z_][A-Za-z0-9_]*$', text.strip()):
             raise ProtocolError(400, _keys_only([text], topic))
-        raise ProtocolError(400, f'{topic.name} takes a JSON-encoded dictionary, got {text!r}'
-                                 f': POST {_example(topic)}')
+        raise ProtocolError(400, f'{topic.name} takes a JSON-encoded dictionary, got '
+                                 f'{show(text)}: POST {_example(topic)}')
     raise ProtocolError(405, f'{topic.name} cannot be published to')
 
 
@@ -254,32 +300,38 @@ def _float(topic: Topic, text: str) -> float:
     if isinstance(data, str):
         data = _json(data)           # a JSON-encoded string holding the number
     if isinstance(data, bool) or not isinstance(data, (int, float)):
-        raise ProtocolError(400, f'{topic.name} takes a number, got {text!r}')
-    x = float(data)
-    if not math.isfinite(x):
-        raise ProtocolError(400, f'{topic.name} takes a finite number, got {text!r}')
+        raise ProtocolError(400, f'{topic.name} takes a number, got {show(text)}')
+    x = _finite(data)
+    if x is None:
+        raise ProtocolError(400, f'{topic.name} takes a finite number, got {show(text)}')
     return x
 
 
 def package_id(value: Any) -> int:
-    """A package id from a posted value: an integer 0..2^32-1 (3, 3.0 or "3")."""
-    if isinstance(value, str) and value.strip().isdigit():
+    """A package id from a posted value: an integer 0..2^32-1 (3, 3.0 or "3"; ASCII digits
+    only: '٣'.isdigit() and '²'.isdigit() are true too)."""
+    if isinstance(value, str) and _DIGITS.match(value.strip()):
         value = int(value.strip())
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ProtocolError(400, f'a package id is an integer, got {value!r}')
+        raise ProtocolError(400, f'a package id is an integer, got {show(value)}')
     if isinstance(value, float) and not value.is_integer():
-        raise ProtocolError(400, f'a package id is an integer, got {value!r}')
+        raise ProtocolError(400, f'a package id is an integer, got {show(value)}')
     pid = int(value)
     if not 0 <= pid <= MAX_ID:
-        raise ProtocolError(400, f'package id {pid} is out of range 0..{MAX_ID}')
+        raise ProtocolError(400, f'package id {show(pid)} is out of range 0..{MAX_ID}')
     return pid
+
+
+_DIGITS = re.compile(r'^[0-9]{1,20}$')
 
 
 def algorithm_name(value: str) -> str:
     """FCFS or EDF from a posted /algorithm value ('FIFO' means FCFS)."""
-    name = ALGORITHM_NAMES.get(str(value).strip().upper())
+    text = str(value).strip()
+    # ASCII only: 'ﬁfo'.upper() is 'FIFO'.
+    name = ALGORITHM_NAMES.get(text.upper()) if text.isascii() else None
     if name is None:
-        raise ProtocolError(400, f'unknown algorithm {value!r} (FCFS, FIFO or EDF)')
+        raise ProtocolError(400, f'unknown algorithm {show(value)} (FCFS, FIFO or EDF)')
     return name
 
 
@@ -294,17 +346,18 @@ def _field(d: dict[str, Any], key: str, default: float | None = None) -> float:
     if isinstance(v, str):
         parsed = _json(v)
         v = parsed if parsed is not _NOT_JSON else v
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-        raise ProtocolError(400, f'{key!r} must be a finite number, got {d[key]!r}')
-    return float(v)
+    x = _finite(v)
+    if x is None:
+        raise ProtocolError(400, f'{key!r} must be a finite number, got {show(d[key])}')
+    return x
 
 
 def add_request_fields(d: dict[str, Any]) -> dict[str, Any]:
     """/addRequest's Dictionary as PackageRequest fields (the simulator assigns the id)."""
     house = _field(d, 'houseNumber')
-    if not house.is_integer() or house < 0:
+    if not house.is_integer() or not 0 <= house <= MAX_ID:
         raise ProtocolError(400, f"'houseNumber' must be a house number, "
-                                 f"got {d['houseNumber']!r}")
+                                 f"got {show(d['houseNumber'])}")
     return {'house_number': int(house), 'delivery_time': _field(d, 'delivery_time'),
             'deadline': _field(d, 'deadline'), 'location_x': _field(d, 'locationX', 0.0),
             'location_y': _field(d, 'locationY', 0.0)}
@@ -314,16 +367,26 @@ def report_id(d: dict[str, Any], topic: str) -> int:
     """The package id of a /pickup or /delivered Dictionary (a whole queue entry will do)."""
     if 'id' not in d:
         raise ProtocolError(400, f'{topic} needs the package id: {{"id": 3}} (got keys '
-                                 f'{", ".join(map(str, d)) or "none"})')
+                                 f'{show(", ".join(map(str, d))) if d else "none"})')
     return package_id(d['id'])
 
 
 def report_time(d: dict[str, Any], default: float) -> float:
-    """The optional 'time' of a /pickup or /delivered Dictionary."""
-    t = d.get('time')
-    if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(float(t)):
-        return float(t)
-    return default
+    """The optional 'time' of a /pickup or /delivered Dictionary: absent or null means
+    ``default`` (now); otherwise seconds in 0..MAX_REPORT_TIME_S (a raw or JSON-encoded
+    number), anything else is refused rather than silently replaced."""
+    if d.get('time') is None:
+        return default
+    t = d['time']
+    if isinstance(t, str):
+        parsed = _json(t)
+        t = parsed if parsed is not _NOT_JSON else t
+    x = _finite(t)
+    if x is None or not 0.0 <= x <= MAX_REPORT_TIME_S:
+        raise ProtocolError(400, f"'time' must be a number of seconds in "
+                                 f"0..{MAX_REPORT_TIME_S:g} (or left out: now), "
+                                 f"got {show(d['time'])}")
+    return x
 
 
 # --- decoding GET replies (the bridge's side) ---------------------------------------------
