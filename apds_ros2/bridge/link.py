@@ -14,9 +14,18 @@ so a velocity command waits for at most one GET.
 Connection: one keep-alive HTTP connection (re-opened per request if the server closes it).
 A transport failure (refused, reset, timeout) loses the link: the worker probes ``GET /``
 with exponential back-off (``backoff_initial`` doubling up to ``backoff_max``) and logs one
-line per state change (waiting / connected / lost / reconnected). A reply it cannot use (not
-JSON, no known key, a value of the wrong shape, HTTP 4xx/5xx) is logged, counted per topic in
-``stats()['unparsed']`` and skipped; the link stays up.
+line per state change (waiting / connected / lost / reconnected). On every connection the
+latest velocities are posted again, waiting pickups/deliveries after them.
+
+A reply it cannot use (not JSON, no known key, a value of the wrong shape or out of bounds,
+HTTP 4xx/5xx: the checks are ``apds_ros2.bridge.values``) is logged, counted per topic in
+``stats()['unparsed']``, queued in ``notices`` for the node to publish, and skipped: the last
+good value stands, the link stays up.
+
+A restarted simulator (its clock went back: ``values.SimClock``) is a fresh world: its
+packages reach the APDS under new ids (``values.WorldIds``) and the APDS's clock runs on, so
+the APDS drops the old world's packages as withdrawn and delivers the new world's; a pickup
+or delivery of an old world's package is not posted to the new one.
 """
 
 from __future__ import annotations
@@ -34,20 +43,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.bridge import values as v
 from apds_ros2.shim import protocol as p
+from apds_ros2.track.geometry import Track, default_track
 
 MAX_REPLY = 1 << 20            # bytes of one reply at most
 WAITING, CONNECTED, LOST = 'waiting', 'connected', 'lost'
 POSE_TOPICS = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT)
 EVENT_LIMIT = 1000             # pickups/deliveries kept while the simulator is away
+NOTICE_LIMIT = 1000            # refusals waiting for the node to publish them
 
 
 class LinkError(Exception):
     """The transport failed: the simulator is not there (any more)."""
-
-
-class UnusableReplyError(Exception):
-    """A reply that cannot be used: counted and skipped."""
 
 
 @dataclass
@@ -64,17 +72,22 @@ class Outbox:
     """What the APDS published, waiting to be posted, in order. Thread-safe.
 
     A stream value (a velocity) replaces the one of its topic still waiting (keeping its
-    place); an event (a pickup, a delivery) is always kept.
+    place); an event (a pickup, a delivery) is always kept. The latest value of each stream
+    is remembered: the APDS's AGV sends a velocity only when it changes (the simulator holds
+    the last one), so after a lost link the simulator (a restarted one above all, which holds
+    none) must be given the latest again, or it would drive on the old value for good.
     """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._items: deque[list[Any]] = deque()     # [topic, value, is_stream]
+        self.latest: dict[str, Any] = {}            # stream topic -> its latest value
         self.dropped = 0
 
     def put(self, topic: str, value: Any, *, stream: bool) -> None:
         with self._lock:
             if stream:
+                self.latest[topic] = value
                 for item in self._items:
                     if item[0] == topic and item[2]:
                         item[1] = value
@@ -95,10 +108,12 @@ class Outbox:
         with self._lock:
             self._items.appendleft([topic, value, stream])
 
-    def drop_streams(self) -> None:
-        """Forget waiting velocities (stale once the link is lost); keep the events."""
+    def resend_streams(self) -> None:
+        """Queue the latest value of every stream again, ahead of the events (on a new
+        connection: the simulator may hold another value, or none)."""
         with self._lock:
-            self._items = deque(i for i in self._items if not i[2])
+            events = [i for i in self._items if not i[2]]
+            self._items = deque([[t, v, True] for t, v in self.latest.items()] + events)
 
     def __len__(self) -> int:
         with self._lock:
@@ -123,13 +138,13 @@ Log = Callable[[str, str], None]     # (level: 'info'|'warning'|'error', text)
 class ShimLink:
     """The worker: see the module docstring. ``start()``, then ``close()``."""
 
-    def __init__(self, url: str, *, houses: dict[int, tuple[float, float]],
+    def __init__(self, url: str, *, track: Track | None = None,
                  poll_period: float = 0.005, timeout: float = 0.5,
                  backoff_initial: float = 0.1, backoff_max: float = 5.0,
                  settle_period: float = 0.5, log: Log | None = None) -> None:
         self.url = url
         self.host, self.port, self.base = parse_url(url)
-        self.houses = houses
+        self.track = track if track is not None else default_track()
         self.poll_period = poll_period
         self.timeout = timeout
         self.backoff_initial = backoff_initial
@@ -139,21 +154,26 @@ class ShimLink:
         self.history: deque[tuple[float, str, str]] = deque(maxlen=100)   # what was logged
         self.outbox = Outbox()
         self.inbox: deque[Frame] = deque(maxlen=1000)
+        self.notices: deque[tuple[str, str]] = deque(maxlen=NOTICE_LIMIT)  # (topic, reason)
+        self.clock = v.SimClock()
+        self.ids = v.WorldIds()
         self.state = WAITING
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._conn: http.client.HTTPConnection | None = None
         self._thread = threading.Thread(target=self._run, name='ros_shim_bridge_http',
                                         daemon=True)
-        self._last_time: float | None = None
         self._told_waiting = False
         self._lost_at: float | None = None
         self._names: dict[str, str] = {}          # topic -> type name to use
         self._angle_topic = c.ANGLE_POSITION
         self._missing: set[str] = set()
-        self._packages: dict[int, dict[str, Any]] = {}   # id -> the simulator's own dict
+        self._packages: dict[int, dict[str, Any]] = {}   # raw id -> its course keys
+        self._fields: dict[int, tuple] = {}               # raw id -> what the APDS was told
+        self._queue_cache: tuple[bytes, Any] | None = None   # (body, parsed or RefusedError)
+        self._verify_world = False          # compare the next queue with the last one
         self.counts = {'frames': 0, 'gets': 0, 'posts': 0, 'rejected': 0, 'connects': 0,
-                       'losses': 0}
+                       'losses': 0, 'probes': 0, 'restarts': 0, 'stale_posts': 0}
         self.unparsed: dict[str, int] = {}
         self.last_problem: dict[str, str] = {}
 
@@ -178,7 +198,8 @@ class ShimLink:
     def stats(self) -> dict[str, Any]:
         return {'state': self.state, **self.counts, 'unparsed': dict(self.unparsed),
                 'outbox': len(self.outbox), 'dropped_events': self.outbox.dropped,
-                'angle_topic': self._angle_topic}
+                'angle_topic': self._angle_topic, 'world': self.ids.world,
+                'time_offset': self.clock.offset}
 
     # --- the loop -----------------------------------------------------------------------------
     def _run(self) -> None:
@@ -188,10 +209,15 @@ class ShimLink:
             except Exception as exc:   # a bug must not end the bridge silently: say, go on
                 self._log('error', f'bridge worker: {type(exc).__name__}: {exc}; restarting')
                 self._disconnect()
+                self.clock.lost()
+                self._verify_world = True
                 self.state = LOST if self.counts['connects'] else WAITING
                 self._sleep(self.backoff_max)
 
     def _loop(self) -> None:
+        # The back-off grows over failed probes and over connections lost before one step
+        # was read (a simulator that answers GET / but breaks on the topics), and starts
+        # afresh only once the link has worked: never a reconnect loop at full speed.
         backoff = self.backoff_initial
         while not self._stop.is_set():
             if self.state != CONNECTED:
@@ -203,18 +229,22 @@ class ShimLink:
                     backoff = min(backoff * 2.0, self.backoff_max)
                     continue
                 self._connected(table)
-                backoff = self.backoff_initial
                 try:
                     self._settle()
                 except LinkError as exc:
                     self._lose(str(exc))
+                    self._sleep(backoff)
+                    backoff = min(backoff * 2.0, self.backoff_max)
                     continue
             try:
                 started = time.monotonic()
                 self._cycle()
+                backoff = self.backoff_initial
                 self._sleep(self.poll_period - (time.monotonic() - started), wakeable=True)
             except LinkError as exc:
                 self._lose(str(exc))
+                self._sleep(backoff)
+                backoff = min(backoff * 2.0, self.backoff_max)
 
     def _sleep(self, seconds: float, wakeable: bool = False) -> None:
         if seconds <= 0:
@@ -250,7 +280,6 @@ class ShimLink:
         self._angle_topic = (c.ANGLE_POSITION if c.ANGLE_POSITION in names or
                              c.ANGLE_POSITION_SPEC not in names else c.ANGLE_POSITION_SPEC)
         self._missing = set()
-        self._last_time = None
         self.counts['connects'] += 1
         if self._lost_at is not None:
             self._log('info', f'reconnected to {self.url} after '
@@ -261,6 +290,7 @@ class ShimLink:
                               f'{self._names[c.X_VELOCITY]}')
         self._lost_at = None
         self.state = CONNECTED
+        self.outbox.resend_streams()
 
     def _settle(self) -> None:
         """On (re)connecting: hand over the algorithm and the queue alone, then wait
@@ -268,14 +298,22 @@ class ShimLink:
         has switched before it reacts to a step (an SS hand-over racing the DS's first
         availability report loses the report)."""
         frame = Frame(time=None)
-        frame.queue = self._read(c.REQUEST, p.LIST, self._queue)
-        frame.algorithm = self._read(c.ALGORITHM, p.STRING, p.algorithm_value)
+        if self.clock.last is not None:          # a reconnection: which world is this?
+            t = self._read(c.TIME, p.FLOAT64, v.parse_time)
+            if t is not None:
+                verdict, reason = self.clock.observe(t)
+                if verdict == v.RESTART:
+                    self._new_world(reason)
+        if not self.clock.after_loss:            # no clock to tell: the queue must wait
+            frame.queue = self._read_queue()
+        frame.algorithm = self._read(c.ALGORITHM, p.STRING, v.parse_algorithm)
         self.inbox.append(frame)
         self._stop.wait(self.settle_period)
 
     def _lose(self, reason: str) -> None:
         self._disconnect()
-        self.outbox.drop_streams()
+        self.clock.lost()
+        self._verify_world = True
         self.counts['losses'] += 1
         self._lost_at = time.monotonic()
         self.state = LOST
@@ -284,59 +322,116 @@ class ShimLink:
 
     def _cycle(self) -> None:
         self._flush()
-        t = self._read_float(c.TIME)
-        if t is None or t == self._last_time:
+        t = self._read(c.TIME, p.FLOAT64, v.parse_time)
+        if t is None:
             return
-        self._last_time = t
-        frame = Frame(time=t)
+        verdict, reason = self.clock.observe(t)
+        if verdict == v.SAME:
+            return
+        if verdict == v.REFUSED:
+            self._unusable(c.TIME, reason)
+            return
+        if verdict == v.RESTART:
+            self._new_world(reason)
+        frame = Frame(time=t + self.clock.offset)
         for topic in (c.X_POSITION, c.Y_POSITION, self._angle_topic, c.DISPLACEMENT):
             self._flush()
-            v = self._read_float(topic)
-            if v is not None:
-                frame.pose[c.ANGLE_POSITION if topic == self._angle_topic else topic] = v
+            x = self._read(topic, p.FLOAT64, lambda value, t=topic: v.parse_pose(t, value))
+            if x is not None:
+                frame.pose[c.ANGLE_POSITION if topic == self._angle_topic else topic] = x
         self._flush()
-        frame.queue = self._read(c.REQUEST, p.LIST, self._queue)
-        frame.algorithm = self._read(c.ALGORITHM, p.STRING, p.algorithm_value)
+        frame.queue = self._read_queue()
+        frame.algorithm = self._read(c.ALGORITHM, p.STRING, v.parse_algorithm)
         self.inbox.append(frame)
         self.counts['frames'] += 1
 
+    def _new_world(self, reason: str) -> None:
+        """The simulator behind the URL is a fresh one: see the module docstring."""
+        self.ids.new_world()
+        self._packages, self._fields, self._queue_cache = {}, {}, None
+        self._verify_world = False
+        self.counts['restarts'] += 1
+        self._log('warning', f'the simulator at {self.url} was restarted ({reason}): a fresh '
+                             f'world (number {self.ids.world}); the APDS\'s clock runs on '
+                             f'(+{self.clock.offset:g} s), its packages get new ids, and '
+                             f'nothing of the old world is posted to it')
+
     # --- reading ------------------------------------------------------------------------------
-    def _read_float(self, topic: str) -> float | None:
-        return self._read(topic, p.FLOAT64, p.float_value)
-
-    def _queue(self, value: Any) -> list[dict[str, Any]]:
-        queue = p.queue_value(value, self.houses)
-        raw = value if isinstance(value, list) else []
-        self._packages = {q['id']: (r if isinstance(r, dict) else {'id': q['id']})
-                          for q, r in zip(queue, raw, strict=False)}
-        return queue
-
-    def _read(self, topic: str, kind: str, parse: Callable[[Any], Any]) -> Any:
+    def _get(self, topic: str) -> tuple[int, bytes] | None:
+        """GET a topic (None: the simulator has not got it, asked once a connection)."""
         if topic in self._missing:
             return None
         status, body = self._request('GET', topic)
         self.counts['gets'] += 1
+        if status == 404:
+            self._missing.add(topic)
+            self._unusable(topic, f'the simulator has no {topic} (HTTP 404); not asked again '
+                                  f'until the next connection')
+            return None
+        return status, body
+
+    def _decode(self, topic: str, kind: str, status: int, body: bytes,
+                parse: Callable[[Any], Any]) -> Any:
+        """``values``' verdict on one reply; RefusedError for anything it will not hand over."""
+        raw = v.decode_reply(status, body, kind, self._names.get(topic))
+        if raw is None:
+            return None                  # the simulator has published nothing there yet
         try:
-            if status == 404:
-                self._missing.add(topic)
-                raise UnusableReplyError(f'the simulator has no {topic} (HTTP 404); not asked '
-                                         f'again until the next connection')
-            if status != 200:
-                raise UnusableReplyError(f'HTTP {status}: {body[:120]!r}')
-            try:
-                data = json.loads(body)
-            except ValueError:
-                raise UnusableReplyError(f'not JSON: {body[:80]!r}') from None
-            try:
-                raw = p.value_of(data, kind, self._names.get(topic))
-                if raw is None or raw == '':
-                    return None      # the simulator has published nothing there yet
-                return parse(raw)
-            except ValueError as exc:
-                raise UnusableReplyError(str(exc)) from None
-        except UnusableReplyError as exc:
+            return parse(raw)
+        except v.RefusedError:
+            raise
+        except Exception as exc:   # a checker that chokes refuses the value
+            raise v.RefusedError(f'unreadable value ({type(exc).__name__}: '
+                                 f'{v.show(exc)})') from None
+
+    def _read(self, topic: str, kind: str, parse: Callable[[Any], Any]) -> Any:
+        reply = self._get(topic)
+        if reply is None:
+            return None
+        try:
+            return self._decode(topic, kind, *reply, parse)
+        except v.RefusedError as exc:
             self._unusable(topic, str(exc))
             return None
+
+    def _read_queue(self) -> list[dict[str, Any]] | None:
+        """/request as PackageRequest fields under the APDS's ids. An unchanged body is not
+        checked again (the queue is read every step). The first queue after a lost link, if
+        the clock ran on, is compared with the last: a package that is not what it was means
+        a fresh world all the same."""
+        reply = self._get(c.REQUEST)
+        if reply is None:
+            return None
+        cache = self._queue_cache
+        if cache is not None and cache[0] == reply[1] and reply[0] == 200:
+            parsed = cache[1]
+        else:
+            try:
+                parsed = self._decode(c.REQUEST, p.LIST, *reply,
+                                      lambda value: v.parse_queue(value, self.track))
+            except v.RefusedError as exc:
+                parsed = exc
+            self._queue_cache = (reply[1], parsed) if reply[0] == 200 else None
+        if isinstance(parsed, v.RefusedError):
+            self._unusable(c.REQUEST, str(parsed))
+            return None
+        if parsed is None:
+            return None
+        if self._verify_world:
+            self._verify_world = False
+            changed = [f['id'] for f, _ in parsed
+                       if self._fields.get(f['id'], _key(f)) != _key(f)]
+            if changed:
+                self._new_world(f'package {changed[0]} is not the one it was before the link '
+                                f'was lost')
+        try:
+            out = [{**f, 'id': self.ids.apds(f['id'])} for f, _ in parsed]
+        except v.RefusedError as exc:
+            self._unusable(c.REQUEST, str(exc))
+            return None
+        self._packages = {f['id']: course for f, course in parsed}
+        self._fields = {f['id']: _key(f) for f, _ in parsed}
+        return out
 
     def _unusable(self, topic: str, reason: str) -> None:
         n = self.unparsed.get(topic, 0) + 1
@@ -344,6 +439,7 @@ class ShimLink:
         self.last_problem[topic] = reason
         if n == 1 or n % 100 == 0:
             self._log('warning', f'skipped a value of {topic} ({n} so far): {reason}')
+            self.notices.append((topic, f'{reason} ({n} so far)'))
 
     # --- writing ------------------------------------------------------------------------------
     def _flush(self) -> None:
@@ -362,8 +458,20 @@ class ShimLink:
     def _post(self, topic: str, value: Any) -> None:
         name = self._names.get(topic, 'Float64')
         if topic in (c.PICKUP, c.DELIVERED):
-            known = self._packages.get(value['id'], {})
-            text = p.post_value(p.DICTIONARY, {**known, **value})
+            raw = self.ids.raw(value['id'])
+            if raw is None:
+                self.counts['stale_posts'] += 1
+                reason = (f'not posted: package {value["id"]} is not one of the current '
+                          f'simulator world\'s (world {self.ids.world}; the simulator was '
+                          f'restarted since the APDS took it)')
+                self._log('warning', f'{topic} {reason}')
+                self.notices.append((topic, reason))
+                return
+            out = {**self._packages.get(raw, {}), 'id': raw}
+            when = value.get('time')
+            if when is not None and math.isfinite(when - self.clock.offset):
+                out['time'] = when - self.clock.offset
+            text = p.post_value(p.DICTIONARY, out)
         else:
             if not math.isfinite(value):
                 self._unusable(topic, f'not posted: non-finite {value!r}')
@@ -379,12 +487,13 @@ class ShimLink:
 
     # --- transport ----------------------------------------------------------------------------
     def _probe(self) -> dict[str, Any]:
+        self.counts['probes'] += 1
         status, body = self._request('GET', '/')
         if status != 200:
             raise LinkError(f'GET / answered HTTP {status}')
         try:
             table = json.loads(body)
-        except ValueError:
+        except (ValueError, RecursionError):
             raise LinkError(f'GET / is not JSON ({body[:60]!r}): not a ros_shim '
                             f'simulator') from None
         return table if isinstance(table, dict) else {}
@@ -419,3 +528,9 @@ class ShimLink:
                           f'{type(exc).__name__}: {exc}')
                 raise LinkError(reason) from None
         raise LinkError('unreachable')
+
+
+def _key(f: dict[str, Any]) -> tuple:
+    """What identifies a package apart from its id (a fresh world may reuse the id)."""
+    return (f['house_number'], f['location_x'], f['location_y'], f['delivery_time'],
+            f['deadline'])

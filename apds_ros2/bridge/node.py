@@ -7,6 +7,10 @@ serves), /displacement, /request (List of Dictionary -> PackageQueue, on change 
 ``request_period``), /algorithm (on change), then /time, last, as the project's simulator
 orders a step.
 
+Refusals (a value the bridge would not hand over, a post it would not make) are logged and
+published on /apds/events (SimEvent KIND_REFUSED, as the lifecycle manager's refusals), so
+whoever watches the APDS sees why a value did not arrive.
+
 APDS -> simulator: /AGVxVelocity, /AGVyVelocity, /AGVangularVelocity (Float64), /pickup
 (PickupRequest -> {"id": ...}) and /delivered (DeliveryReport -> {"id": ..., "time": ...}) are
 queued for the worker, which posts them.
@@ -30,12 +34,20 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64, String
 
-from apds_interfaces.msg import DeliveryReport, PackageQueue, PackageRequest, PickupRequest
+from apds_interfaces.msg import (
+    DeliveryReport,
+    PackageQueue,
+    PackageRequest,
+    PickupRequest,
+    SimEvent,
+)
 from apds_ros2 import constants as c
 from apds_ros2.bridge.link import Frame, ShimLink
 from apds_ros2.node_support import declare, run_node
-from apds_ros2.qos import qos_for
+from apds_ros2.qos import EVENT, qos_for
 from apds_ros2.track.geometry import default_track
+
+EVENTS = '/apds/events'    # SimEvent: the lifecycle manager's APDS_EVENTS, inputs refused
 
 
 class RosShimBridgeNode(Node):
@@ -60,15 +72,14 @@ class RosShimBridgeNode(Node):
         self.request_period = declare(self, 'request_period', 1.0,
                                       'Wall seconds between re-publications of an unchanged '
                                       '/request.', low=0.01)
-        track = default_track()
-        houses = {n: (h.x, h.y) for n, h in track.houses.items()}
-        self.link = ShimLink(self.url, houses=houses, poll_period=poll, timeout=timeout,
+        self.link = ShimLink(self.url, track=default_track(), poll_period=poll, timeout=timeout,
                              backoff_initial=b0, backoff_max=max(b0, b1),
                              settle_period=settle, log=self._log)
         outputs = [(Float64, t) for t in (c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION,
                                           c.ANGLE_POSITION_SPEC, c.DISPLACEMENT)]
         outputs += [(PackageQueue, c.REQUEST), (String, c.ALGORITHM)]
         self._pubs = {t: self.create_publisher(m, t, qos_for(t)) for m, t in outputs}
+        self._events = self.create_publisher(SimEvent, EVENTS, EVENT)
         for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
             self.create_subscription(Float64, topic,
                                      lambda m, t=topic: self._forward(t, float(m.data), True),
@@ -81,8 +92,10 @@ class RosShimBridgeNode(Node):
         self._queue_wall = 0.0
         self._algorithm: str | None = None
         self._connects = 0
+        self._world = 0
         self._time = 0.0
-        self.published = {'time': 0, 'request': 0, 'algorithm': 0}
+        self.published = {'time': 0, 'request': 0, 'algorithm': 0, 'events': 0,
+                          'errors': 0}
         self.create_timer(drain, self._drain)
         self.link.start()
         self.get_logger().info(f'bridging the APDS to the ros_shim simulator at {self.url}')
@@ -112,12 +125,30 @@ class RosShimBridgeNode(Node):
 
     # --- simulator -> APDS ------------------------------------------------------------------
     def _drain(self) -> None:
-        if self.link.counts['connects'] != self._connects:
-            self._connects = self.link.counts['connects']    # a (re)connection: resend state
+        link = self.link
+        if link.counts['connects'] != self._connects or link.ids.world != self._world:
+            self._connects = link.counts['connects']    # a (re)connection: resend state
+            self._world = link.ids.world
             self._queue, self._algorithm = None, None
-        inbox = self.link.inbox
+        while link.notices:
+            topic, reason = link.notices.popleft()
+            if topic == c.DELIVERED:
+                # A report not posted (its world is gone): the DS takes the package's absence
+                # from the queue as the confirmation, so let it see the queue now.
+                self._queue = None
+            self._events.publish(SimEvent(kind=SimEvent.KIND_REFUSED, topic=topic,
+                                          reason=reason, detail=self.get_name(),
+                                          time=self._time))
+            self.published['events'] += 1
+        inbox = link.inbox
         while inbox:
-            self._publish(inbox.popleft())
+            frame = inbox.popleft()
+            try:
+                self._publish(frame)
+            except Exception as exc:   # the executor must outlive a frame it cannot publish
+                self.published['errors'] += 1
+                self.get_logger().error(f'a frame could not be published: '
+                                        f'{type(exc).__name__}: {exc}')
 
     def _publish(self, f: Frame) -> None:
         pubs = self._pubs
