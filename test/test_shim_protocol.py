@@ -348,3 +348,10 @@ def test_reset_button_empties_the_queue_and_brings_the_agv_home(ep):
     assert world.vx == world.vy == world.omega == 0.0 and world.carried is None
     _wait(lambda: world.time > t0 + 0.5)         # the clock runs on
     assert (world.x, world.y) == (world.track.pickup.x, world.track.pickup.y)
+
+
+@pytest.mark.parametrize('value', ['３.５', '٣', '1_000', 10**400, 'nan', float('inf'), True, None])
+def test_float_value_takes_ascii_finite_numbers_only(value):
+    with pytest.raises(ValueError):
+        p.float_value(value)
+    assert p.float_value('2.5') == 2.5 and p.float_value(3) == 3.0

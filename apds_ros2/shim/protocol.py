@@ -411,13 +411,19 @@ def value_of(reply_json: Any, kind: str, preferred: str | None = None) -> Any:
 def float_value(value: Any) -> float:
     """A Float64 reading: a finite number (a numeric string will do)."""
     if isinstance(value, str):
+        # float() also reads '３.５', '٣' and '1_000': a number on the wire is ASCII.
+        if not value.isascii() or '_' in value:
+            raise ValueError(f'not a number: {value[:40]!r}')
         try:
             value = float(value)
         except ValueError:
             raise ValueError(f'not a number: {value[:40]!r}') from None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'not a number: {str(value)[:40]!r}')
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ValueError('not finite: an integer too large for a float') from None
     if not math.isfinite(x):
         raise ValueError(f'not finite: {x!r}')
     return x
