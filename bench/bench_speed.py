@@ -154,7 +154,7 @@ def message_counts(system, steps: int) -> dict:
     co = sim._coordinator
     published = dict(co.totals())
     published[c.TICK] = steps
-    published[c.ACK] = steps * len(co.members)
+    published[c.ACK] = co.acks_received
     delivered = {t: n * sim.count_subscribers(t) for t, n in published.items()}
     return {'published_per_step': sum(published.values()) / steps,
             'delivered_per_step': sum(delivered.values()) / steps,

@@ -1,6 +1,8 @@
 # A lockstep participant's answer: joined, done with a step, or leaving.
 # Published by every node taking part in lockstep (AGV, SS, DS, lifecycle manager) on
 # /ecs/ack; the ECS simulator does not start step k+1 before every joined node acked step k.
+# Counts go by position in the sender's own topic list, sent with KIND_JOIN and again
+# whenever it grows (one writer, reliable: the simulator holds every list in order).
 
 uint8 KIND_JOIN = 0      # start waiting for me from the next step on
 uint8 KIND_DONE = 1      # I have reacted to `step` and published everything it caused
@@ -9,6 +11,7 @@ uint8 KIND_LEAVE = 2     # stop waiting for me
 uint8 kind
 string node                # fully qualified node name
 uint64 step
-string[] topics            # the topics I publish on
-uint64[] counts            # my cumulative messages on topics[i]
+uint32 layout              # the tick layout I hold (0: none): an older one is announced again
+string[] topics            # the topics I publish on, in the order of counts; empty: unchanged
+uint64[] counts            # my cumulative messages on each of my topics, by position
 string[] subscribed        # with KIND_JOIN: the gated topics I consume (for the start-up match check)

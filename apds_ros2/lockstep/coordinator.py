@@ -8,11 +8,17 @@ so the world's step k+1 sees the same inputs in every run.
 
 A member that does not ack within ``ack_timeout_s`` of wall time is dropped (reported by
 ``on_dropped``) so that a dead node cannot freeze the world; it may join again.
+
+The totals run: every own publish and every ack adds its difference to one list of counts, in
+the order topics were first counted (the *layout*). A tick carries that list by position; the
+topic names go out only when the layout has grown or a member's ack shows it holds an older
+one (it joined, or restarted), because the names are most of a tick's deserialisation.
 """
 
 from __future__ import annotations
 
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -39,16 +45,30 @@ class LockstepCoordinator:
         self._on_progress = on_progress
         self._group = callback_group
         self.members: dict[str, set[str]] = {}        # node -> gated topics it consumes
-        self._member_counts: dict[str, dict[str, int]] = {}
-        self._own: dict[str, int] = {}
-        self._retired: dict[str, int] = {}            # counts of members that joined again
+        # The layout: every topic counted so far, in the order first counted, and the totals.
+        self._topics: list[str] = []
+        self._slot_of: dict[str, int] = {}
+        self._totals: list[int] = []
+        self._layout = 1                              # the layout's number, as ticks carry it
+        self._grown = False                           # topics added since the last tick
+        self._announced = 0                           # the layout the last tick carried
+        self._stale: set[str] = set()                 # acked with an older layout: announce
+        # Per node that joined: the slot of each of its topics, and its counts as last acked.
+        # A node joining again (restarted) counts from zero; its old counts stay in the totals.
+        self._member_slots: dict[str, list[int]] = {}
+        self._member_counts: dict[str, array] = {}
+        self._own_slot: dict[Publisher, int] = {}
+        self._own: set[str] = set()
         self._declared_own: set[str] = set()
-        self._acked: set[str] = set()
+        self._waiting: set[str] = set()               # members yet to ack the open step
+        self.acks_received = 0                        # every ack taken (for the benchmarks)
         self._step = -1
         self._step_started = time.monotonic()
         self._gated: dict[str, Callable[[Any], None]] = {}
+        self._gated_order: list[str] = []             # released in name order
         self._buffer: dict[str, deque[Any]] = {}
         self._delivered: dict[str, int] = {}
+        self._tick = LockstepTick(check_fields=False)  # reused: publish() serialises at once
         self._tick_pub = node.create_publisher(LockstepTick, c.TICK, qos_for(c.TICK))
         self._ack_sub = node.create_subscription(
             LockstepAck, c.ACK, self._on_ack, qos_for(c.ACK), callback_group=callback_group)
@@ -57,10 +77,21 @@ class LockstepCoordinator:
     def _qualify(name: str) -> str:
         return name if name.startswith('/') else '/' + name
 
+    def _slot(self, topic: str) -> int:
+        """The topic's position in the layout, which grows by it if it is new."""
+        slot = self._slot_of.get(topic)
+        if slot is None:
+            slot = self._slot_of[topic] = len(self._topics)
+            self._topics.append(topic)
+            self._totals.append(0)
+            self._grown = True
+        return slot
+
     # --- the simulator's own traffic -----------------------------------------------------
     def subscribe(self, msg_type: Any, topic: str, callback: Callable[[Any], None]) -> Subscription:
         """A topic the simulator consumes: buffered, released only at step boundaries."""
         self._gated[topic] = callback
+        self._gated_order = sorted(self._gated)
         self._buffer[topic] = deque()
         self._delivered[topic] = 0
 
@@ -72,17 +103,17 @@ class LockstepCoordinator:
 
     def publish(self, publisher: Publisher, msg: Any) -> None:
         publisher.publish(msg)
-        topic = publisher.topic_name
-        self._own[topic] = self._own.get(topic, 0) + 1
+        slot = self._own_slot.get(publisher)
+        if slot is None:
+            topic = publisher.topic_name
+            self._own.add(topic)
+            slot = self._own_slot[publisher] = self._slot(topic)
+        self._totals[slot] += 1
 
     # --- barrier ----------------------------------------------------------------------------
     def totals(self) -> dict[str, int]:
         """Cumulative messages per topic from the simulator and every member, ever."""
-        out = dict(self._own)
-        for counts in (self._retired, *self._member_counts.values()):
-            for topic, n in counts.items():
-                out[topic] = out.get(topic, 0) + n
-        return out
+        return dict(zip(self._topics, self._totals, strict=True))
 
     def ready_to_start(self) -> bool:
         """Every expected node has joined and the simulator's topics reach each member."""
@@ -99,7 +130,7 @@ class LockstepCoordinator:
         return sorted(self._expected - set(self.members))
 
     def _own_topics(self) -> set[str]:
-        return set(self._own) | self._declared_own
+        return self._own | self._declared_own
 
     def declare_own_topics(self, topics: Iterable[str]) -> None:
         """Topics the simulator publishes, so the start-up check knows them before step 0."""
@@ -108,29 +139,37 @@ class LockstepCoordinator:
     def publish_tick(self, step: int, sim_time: float) -> None:
         """Open step ``step``: every member must ack it before the next one."""
         self._step = step
-        self._acked = set()
+        self._waiting = set(self.members)
         self._step_started = time.monotonic()
-        tick = LockstepTick(step=step, time=sim_time)
-        totals = self.totals()
-        tick.topics = sorted(totals)
-        tick.counts = [totals[t] for t in tick.topics]
+        if self._grown:
+            self._grown = False
+            self._layout += 1
+        tick = self._tick
+        tick.step, tick.time, tick.layout = step, float(sim_time), self._layout
+        announce = self._layout != self._announced or bool(self._stale)
+        tick.topics = list(self._topics) if announce else []
+        tick.counts = array('Q', self._totals)
+        self._announced = self._layout
         self._tick_pub.publish(tick)
 
     def step_complete(self) -> bool:
         """All members acked and all their messages to us arrived; if so, hand them over."""
-        if not set(self.members) <= self._acked:
+        if self._waiting:
             return False
-        totals = self.totals()
-        due = {}
-        for topic in self._gated:
-            want = totals.get(topic, 0) - self._delivered[topic]
-            if want > len(self._buffer[topic]):
+        totals, slot_of, buffer, delivered = self._totals, self._slot_of, self._buffer, \
+            self._delivered
+        due = []
+        for topic in self._gated_order:
+            slot = slot_of.get(topic)
+            want = (0 if slot is None else totals[slot]) - delivered[topic]
+            if want > len(buffer[topic]):
                 return False
-            due[topic] = max(0, want)
-        for topic in sorted(due):
-            buf, callback = self._buffer[topic], self._gated[topic]
-            for _ in range(due[topic]):
-                self._delivered[topic] += 1
+            if want > 0:
+                due.append((topic, want))
+        for topic, n in due:
+            buf, callback = buffer[topic], self._gated[topic]
+            for _ in range(n):
+                delivered[topic] += 1
                 callback(buf.popleft())
         return True
 
@@ -138,9 +177,11 @@ class LockstepCoordinator:
         """Drop members that have not acked the open step within the timeout."""
         if self._step < 0 or time.monotonic() - self._step_started < self._timeout:
             return
-        for name in sorted(set(self.members) - self._acked):
+        for name in sorted(self._waiting):
             self.members.pop(name, None)
+            self._stale.discard(name)
             self._on_dropped(name, f'no ack for step {self._step} within {self._timeout:.1f} s')
+        self._waiting.clear()
         self._on_progress()
 
     @property
@@ -148,21 +189,50 @@ class LockstepCoordinator:
         return self._step
 
     def _on_ack(self, ack: LockstepAck) -> None:
-        name = ack.node
-        counts = dict(zip(ack.topics, ack.counts, strict=True))
-        if ack.kind == LockstepAck.KIND_JOIN:
-            # A node joining again under the same name (restarted) counts from zero again.
-            for topic, n in self._member_counts.pop(name, {}).items():
-                self._retired[topic] = self._retired.get(topic, 0) + n
+        self.acks_received += 1
+        name, kind = ack.node, ack.kind
+        if kind == LockstepAck.KIND_JOIN:
             self.members[name] = set(ack.subscribed)
-            self._member_counts[name] = counts
+            self._member_slots[name] = [self._slot(t) for t in ack.topics]
+            self._member_counts[name] = array('Q', [0]) * len(ack.topics)
+            self._count(name, ack)
             # It never saw the open step's tick: wait for it from the next step on.
-            self._acked.add(name)
-        elif ack.kind == LockstepAck.KIND_LEAVE:
-            self.members.pop(name, None)
-            self._member_counts[name] = counts
-        elif ack.kind == LockstepAck.KIND_DONE and name in self.members:
-            self._member_counts[name] = counts
-            if int(ack.step) == self._step:
-                self._acked.add(name)
+            self._waiting.discard(name)
+        elif name in self._member_slots:
+            if ack.topics:                       # its list grew: new topics at the end
+                self._member_slots[name] = [self._slot(t) for t in ack.topics]
+                counts = self._member_counts[name]
+                counts.extend([0] * (len(ack.topics) - len(counts)))
+            if kind == LockstepAck.KIND_LEAVE:
+                self._count(name, ack)
+                self.members.pop(name, None)
+                self._waiting.discard(name)
+                self._stale.discard(name)
+                self._on_progress()
+                return
+            if name in self.members:             # a dropped node's publishes no longer count
+                self._count(name, ack)
+                if int(ack.step) == self._step:
+                    self._waiting.discard(name)
+        else:
+            return
+        if ack.layout != self._announced:
+            self._stale.add(name)
+        else:
+            self._stale.discard(name)
         self._on_progress()
+
+    def _count(self, name: str, ack: LockstepAck) -> None:
+        """Add what the member published since its last ack to the totals."""
+        old, new = self._member_counts[name], ack.counts
+        if old == new:
+            return
+        if len(new) != len(old):
+            self._node.get_logger().error(
+                f'lockstep: {name} acked {len(new)} counts for {len(old)} topics; ignored')
+            return
+        totals, slots = self._totals, self._member_slots[name]
+        for i, n in enumerate(new):
+            if n != old[i]:
+                totals[slots[i]] += n - old[i]
+                old[i] = n

@@ -8,12 +8,19 @@ publish counts. Messages beyond the count belong to the next step and wait for i
 every gated topic has a single writer at a time and DDS keeps one writer's order, each
 reaction sees exactly the same inputs run after run, whatever the machine's speed.
 
+Ticks give their counts by position in a numbered topic list (the layout), which a tick
+carries only when it changes or a member lacks it; a participant learns it from any tick that
+does, joined or not, and its acks carry the layout it holds so the simulator can tell. Its own
+counts go by position in its own topic list (first published first), sent with the JOIN ack
+and whenever it grows.
+
 In real-time mode the same node code runs unchanged: callbacks are called as messages arrive
 and the node reacts on every /time message.
 """
 
 from __future__ import annotations
 
+from array import array
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -47,13 +54,17 @@ class LockstepParticipant:
         self._group = callback_group
         self._subs: list[Subscription] = []
         self._gated: dict[str, Callable[[Any], None]] = {}
+        self._gated_order: list[str] = []
         self._buffer: dict[str, deque[Any]] = {}
         self._received: dict[str, int] = {}
         self._delivered: dict[str, int] = {}
         self._offset: dict[str, int] = {}
-        self._published: dict[str, int] = {}
+        self._published: dict[str, int] = {}    # in the order first published
+        self._sent_topics = 0                    # how many of them the simulator has been told
         self._topics: dict[int, str] = {}        # id(publisher) -> its topic, cached
-        self._ack = LockstepAck(node=node.get_fully_qualified_name())
+        self._layout = 0                         # the tick layout held (0: none yet)
+        self._layout_slot: dict[str, int] = {}   # its topics' positions
+        self._ack = LockstepAck(node=node.get_fully_qualified_name(), check_fields=False)
         self._pending: LockstepTick | None = None
         self._pending_counts: dict[str, int] = {}
         self._held_step: int | None = None
@@ -79,6 +90,7 @@ class LockstepParticipant:
         """Subscribe with the topic's QoS; in lockstep the callback is gated by the ticks."""
         if self.lockstep:
             self._gated[topic] = callback
+            self._gated_order = sorted(self._gated)      # released in name order
             self._buffer[topic] = deque()
             self._received[topic] = 0
             self._delivered[topic] = 0
@@ -167,10 +179,17 @@ class LockstepParticipant:
         self._on_step(-1, float(msg.data))
 
     def _on_tick(self, tick: LockstepTick) -> None:
-        if not self._joined:
+        if tick.topics:
+            self._layout = int(tick.layout)
+            self._layout_slot = {topic: i for i, topic in enumerate(tick.topics)}
+        if not self._joined or tick.layout != self._layout:
+            # Not a member yet, or a tick opened before the simulator had our join (it does
+            # not wait for us there) whose layout we do not hold: the past, as before joining.
             self._seen_tick_before_join = True
             self._last_step = int(tick.step)
             return
+        slot, counts = self._layout_slot, tick.counts
+        due = {topic: counts[slot[topic]] if topic in slot else 0 for topic in self._gated}
         if self._first_tick_after_join:
             self._first_tick_after_join = False
             # Joined after the run started (a restarted node): our subscriptions missed what
@@ -178,28 +197,29 @@ class LockstepParticipant:
             self._needs_resync = self._seen_tick_before_join or tick.step > 0
         if self._needs_resync:
             self._needs_resync = False
-            counts = dict(zip(tick.topics, tick.counts, strict=True))
             for topic in self._gated:
-                self._offset[topic] = counts.get(topic, 0) - self._received[topic]
+                self._offset[topic] = due[topic] - self._received[topic]
                 self._deliver(topic, len(self._buffer[topic]))
         self._pending = tick
-        self._pending_counts = dict(zip(tick.topics, tick.counts, strict=True))
+        self._pending_counts = due
         self._try_release()
 
     def _try_release(self) -> None:
         tick = self._pending
         if tick is None:
             return
-        counts = self._pending_counts
-        due: dict[str, int] = {}
-        for topic in self._gated:
-            want = counts.get(topic, 0) - self._offset[topic] - self._delivered[topic]
-            if want > len(self._buffer[topic]):
+        counts, offset, delivered, buffer = (self._pending_counts, self._offset,
+                                             self._delivered, self._buffer)
+        due = []
+        for topic in self._gated_order:
+            want = counts[topic] - offset[topic] - delivered[topic]
+            if want > len(buffer[topic]):
                 return
-            due[topic] = max(0, want)
+            if want > 0:
+                due.append((topic, want))
         self._pending = None
-        for topic in sorted(due):
-            self._deliver(topic, due[topic])
+        for topic, n in due:
+            self._deliver(topic, n)
         step = int(tick.step)
         self._last_step = step
         self._on_step(step, float(tick.time))
@@ -216,8 +236,13 @@ class LockstepParticipant:
 
     def _send(self, kind: int, step: int) -> None:
         ack = self._ack            # one message reused: publish() serialises it at once
-        ack.kind, ack.step = kind, max(0, step)
-        ack.topics = sorted(self._published)
-        ack.counts = [self._published[t] for t in ack.topics]
+        ack.kind, ack.step, ack.layout = kind, max(0, step), self._layout
+        published = self._published
+        if kind != LockstepAck.KIND_DONE or len(published) != self._sent_topics:
+            ack.topics = list(published)
+            self._sent_topics = len(published)
+        else:
+            ack.topics = []
+        ack.counts = array('Q', published.values())
         ack.subscribed = sorted(self._gated) if kind == LockstepAck.KIND_JOIN else []
         self._ack_pub.publish(ack)
