@@ -4,7 +4,8 @@ Each control step k (simulation time t_k = k * step): the inputs received so far
 applied to the world; the world advances one step (none at k = 0); requests received on
 /addRequest in lockstep mode and the scenario's events due at t_k are applied; then the
 events, /request (on change and every request_period), /algorithm (at step 0 and on change),
-the pose, e(t), /clock and /time are published, and in lockstep mode the tick of step k.
+the pose, e(t), /clock and /time are published (each sample only if a reader has matched it),
+and in lockstep mode the tick of step k.
 
 'realtime' mode steps on a wall timer of step / real_time_factor seconds. 'lockstep' mode
 steps as soon as every lockstep member has acked the previous step and every message it
@@ -230,6 +231,16 @@ class EcsSimNode(Node):
         self._pubs: dict[str, Publisher] = {
             topic: self.create_publisher(msg_type, topic, qos_for(topic))
             for msg_type, topic in outputs}
+
+        # The periodic samples (volatile: a late reader gets the next one), each with one
+        # message reused, since publish() serialises at once. A sample no reader has matched
+        # is not built or sent (in lockstep nobody reads /time, /clock or /AVGanglePosition):
+        # it would reach no one, and it is not counted either, so the counts stay exact.
+        self._samples: dict[str, tuple[Publisher, Any]] = {
+            topic: (self._pubs[topic], Float64(check_fields=False)) for topic in (
+                c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
+                c.DISPLACEMENT)}
+        self._samples[c.CLOCK] = (self._pubs[c.CLOCK], Clock())
 
         self._coordinator: LockstepCoordinator | None = None
         if self._lockstep:
@@ -520,15 +531,19 @@ class EcsSimNode(Node):
         if world.algorithm != self._sent_algorithm:
             self._sent_algorithm = world.algorithm
             self._send(pubs[c.ALGORITHM], String(data=world.algorithm))
+        samples = self._samples
         for topic, value in ((c.X_POSITION, world.x), (c.Y_POSITION, world.y),
                              (c.ANGLE_POSITION, world.theta),
                              (c.ANGLE_POSITION_SPEC, world.theta),
-                             (c.DISPLACEMENT, world.e)):
-            self._send(pubs[topic], Float64(data=value))
-        clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
-        self._send(pubs[c.CLOCK], clock)
-        self._send(pubs[c.TIME], Float64(data=t))
+                             (c.DISPLACEMENT, world.e), (c.CLOCK, t), (c.TIME, t)):
+            pub, msg = samples[topic]
+            if not pub.get_subscription_count():
+                continue
+            if topic == c.CLOCK:
+                msg.clock.sec, msg.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+            else:
+                msg.data = float(value)
+            self._send(pub, msg)
 
 
 def _make_node() -> EcsSimNode:
