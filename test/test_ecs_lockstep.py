@@ -24,7 +24,7 @@ from apds_interfaces.msg import (
 from apds_ros2 import constants as c
 from apds_ros2.ecs.node import EcsSimNode
 from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
-from apds_ros2.lockstep.participant import LockstepParticipant
+from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD, LockstepParticipant
 from apds_ros2.qos import qos_for
 
 TIMEOUT = 15.0
@@ -317,6 +317,74 @@ def test_a_silent_member_is_dropped_and_the_run_goes_on(ros):
     assert dropped[0]['reason'].startswith('lockstep member /ecs_test_sleeper dropped: '
                                            'no ack for step 0 within 0.5 s')
     assert sim.results()['steps'] == 6
+
+
+class Listener(Node):
+    """A lockstep participant that reads /request only; ``idle`` or not. Records, per step,
+    how many queues it has been handed."""
+
+    def __init__(self, context: Context, idle: bool, name: str = 'ecs_test_listener') -> None:
+        super().__init__(name, context=context)
+        self.queues: list[PackageQueue] = []
+        self.seen: list[tuple[int, int]] = []
+        self.gate = LockstepParticipant(self, lockstep=True, on_step=self._on_step,
+                                        idle=(lambda: True) if idle else None)
+        self.gate.subscribe(PackageQueue, c.REQUEST, self.queues.append)
+        self.gate.join()
+
+    def _on_step(self, step: int, t: float) -> None:
+        self.seen.append((step, len(self.queues)))
+
+    def later(self, delay: float, action: Callable[[], None]) -> None:
+        """Run ``action`` once, ``delay`` wall s from now, in the executor's thread."""
+        def fire() -> None:
+            self.destroy_timer(timer)
+            action()
+        timer = self.create_timer(delay, fire)
+
+
+def test_an_idle_member_acks_only_the_steps_that_bring_it_input(ros, tmp_path):
+    """The same run with the listener idle and not: the same results and the same inputs at
+    the same steps, and far fewer acks from the idle one (/request comes once a second)."""
+    text = scenario([(0, 1, 1, 100), (0.5, 2, 2, 50), (1.3, 3, 1, 90)], max_time=5.0)
+    runs = []
+    for idle in (False, True):
+        path = tmp_path / f'idle-{idle}.json'
+        sim = ros.sim(text, participants=(DRIVER, 'ecs_test_listener'), results_file=str(path))
+        driver = ros.driver(circle())
+        listener = ros.add(Listener(ros.ctx, idle))
+        finish(sim, driver)
+        end = time.monotonic() + TIMEOUT
+        while not listener.seen or listener.seen[-1][0] < sim.results()['steps'] - 1:
+            assert time.monotonic() < end, 'the listener did not see the last step'
+            time.sleep(0.01)
+        time.sleep(0.3)                                   # the last acks to be taken
+        runs.append((path.read_bytes(), list(listener.seen), sim._coordinator.acks_received))
+        for node in (listener, driver, sim):
+            ros.remove(node)
+    (busy_file, busy_seen, busy_acks), (idle_file, idle_seen, idle_acks) = runs
+    assert idle_file == busy_file and idle_seen == busy_seen
+    steps = len(busy_seen)
+    assert steps == 51 and busy_acks == 2 * (steps + 1)      # two JOINs, two acks a step
+    handed = [n for _, n in idle_seen]
+    acked = [k for k, (a, b) in enumerate(zip([0, *handed[:-1]], handed, strict=True))
+             if b > a or k % IDLE_ACK_PERIOD == 0]
+    # The driver's JOIN and acks, then the listener's JOIN and its steps with input or k % 10.
+    assert idle_acks == (steps + 1) + 1 + len(acked)
+    assert idle_acks < busy_acks - steps // 2
+
+
+def test_hold_wakes_an_idle_member_and_stops_the_world(ros):
+    sim = ros.sim(scenario([], max_time=150.0), participants=(DRIVER, 'ecs_test_listener'))
+    ros.driver(lambda d, k, t: [])
+    listener = ros.add(Listener(ros.ctx, idle=True))
+    listener.later(0.3, listener.gate.hold)
+    time.sleep(1.0)
+    held = sim.results()['steps']
+    time.sleep(0.5)
+    assert 0 < sim.results()['steps'] == held < 1501, 'the world did not stop on hold()'
+    listener.later(0.0, listener.gate.release)
+    assert sim.wait_finished(6 * TIMEOUT)
 
 
 def test_add_request_topic_applies_at_the_next_step_boundary(ros):

@@ -10,3 +10,4 @@ float64 time             # seconds of simulation time at this step
 uint32 layout            # the number of the topic list `counts` follows (from 1)
 string[] topics          # that list, when this tick announces it; empty otherwise
 uint64[] counts          # cumulative messages published on the layout's topics, all publishers
+string[] joined          # nodes whose KIND_JOIN this tick answers: the first step waited for them

@@ -13,6 +13,12 @@ The totals run: every own publish and every ack adds its difference to one list 
 the order topics were first counted (the *layout*). A tick carries that list by position; the
 topic names go out only when the layout has grown or a member's ack shows it holds an older
 one (it joined, or restarted), because the names are most of a tick's deserialisation.
+
+A member whose latest ack says it is idle (it promises to publish and hold nothing until a
+step brings it input) is waited for only in the steps that bring it input: those in which
+the totals of the topics it consumes have moved since the previous tick, and every
+``IDLE_ACK_PERIOD``-th step (a dead member is still dropped). It acks exactly those (it
+delivers a message in the first, and only in them: exact-count release).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from rclpy.subscription import Subscription
 
 from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
+from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD
 from apds_ros2.qos import qos_for
 
 
@@ -61,6 +68,12 @@ class LockstepCoordinator:
         self._own: set[str] = set()
         self._declared_own: set[str] = set()
         self._waiting: set[str] = set()               # members yet to ack the open step
+        self._idle: set[str] = set()                  # members whose latest ack said idle
+        self._input_slots: dict[str, list[int]] = {}  # slots of the topics each consumes
+        self._input_mark: dict[str, int] = {}         # their total at the last tick
+        self._input_now: set[str] = set()             # members the open step brings input
+        self._welcome: list[str] = []                 # joined since the last tick
+        self._welcomed_at: dict[str, int] = {}        # the tick that answered each join
         self.acks_received = 0                        # every ack taken (for the benchmarks)
         self._step = -1
         self._step_started = time.monotonic()
@@ -139,8 +152,19 @@ class LockstepCoordinator:
     def publish_tick(self, step: int, sim_time: float) -> None:
         """Open step ``step``: every member must ack it before the next one."""
         self._step = step
-        self._waiting = set(self.members)
         self._step_started = time.monotonic()
+        totals, marks, idle = self._totals, self._input_mark, self._idle
+        inputs = set()
+        for name in self.members:
+            mark = sum(totals[slot] for slot in self._input_slots[name])
+            if marks.get(name) != mark:
+                marks[name] = mark
+                inputs.add(name)
+        self._input_now = inputs
+        if step % IDLE_ACK_PERIOD == 0:
+            self._waiting = set(self.members)
+        else:
+            self._waiting = {name for name in self.members if name not in idle or name in inputs}
         if self._grown:
             self._grown = False
             self._layout += 1
@@ -149,6 +173,9 @@ class LockstepCoordinator:
         announce = self._layout != self._announced or bool(self._stale)
         tick.topics = list(self._topics) if announce else []
         tick.counts = array('Q', self._totals)
+        tick.joined, self._welcome = self._welcome, []
+        for name in tick.joined:
+            self._welcomed_at[name] = step
         self._announced = self._layout
         self._tick_pub.publish(tick)
 
@@ -180,6 +207,7 @@ class LockstepCoordinator:
         for name in sorted(self._waiting):
             self.members.pop(name, None)
             self._stale.discard(name)
+            self._idle.discard(name)
             self._on_dropped(name, f'no ack for step {self._step} within {self._timeout:.1f} s')
         self._waiting.clear()
         self._on_progress()
@@ -193,6 +221,12 @@ class LockstepCoordinator:
         name, kind = ack.node, ack.kind
         if kind == LockstepAck.KIND_JOIN:
             self.members[name] = set(ack.subscribed)
+            self._input_slots[name] = [self._slot(t) for t in ack.subscribed]
+            self._input_mark.pop(name, None)     # its first tick counts as bringing input
+            self._idle.discard(name)
+            self._welcomed_at.pop(name, None)
+            if name not in self._welcome:
+                self._welcome.append(name)
             self._member_slots[name] = [self._slot(t) for t in ack.topics]
             self._member_counts[name] = array('Q', [0]) * len(ack.topics)
             self._count(name, ack)
@@ -208,11 +242,21 @@ class LockstepCoordinator:
                 self.members.pop(name, None)
                 self._waiting.discard(name)
                 self._stale.discard(name)
+                self._idle.discard(name)
                 self._on_progress()
                 return
             if name in self.members:             # a dropped node's publishes no longer count
                 self._count(name, ack)
-                if int(ack.step) == self._step:
+                if (kind == LockstepAck.KIND_WAKE or not ack.idle
+                        or int(ack.step) < self._welcomed_at.get(name, self._step + 1)):
+                    self._idle.discard(name)
+                else:
+                    self._idle.add(name)
+                    if name not in self._input_now and self._step % IDLE_ACK_PERIOD:
+                        # Idle since a step before the open one, which brings it nothing: an
+                        # ack that came after this step opened; do not wait for it here.
+                        self._waiting.discard(name)
+                if kind == LockstepAck.KIND_DONE and int(ack.step) == self._step:
                     self._waiting.discard(name)
         else:
             return

@@ -14,6 +14,15 @@ does, joined or not, and its acks carry the layout it holds so the simulator can
 counts go by position in its own topic list (first published first), sent with the JOIN ack
 and whenever it grows.
 
+A node that is often idle (the SS not in use, the lifecycle manager between switches) passes
+``idle``: a promise, asked after each reaction, that until a step brings it input it will
+publish nothing and hold nothing. While that holds, it acks only the steps that bring it input
+(the simulator, which counts every message, knows which those are) and every
+``IDLE_ACK_PERIOD``-th step (so that a dead one is still dropped); ``hold()`` outside such
+a step first tells the simulator it is awake (KIND_WAKE). Until a tick names it in
+``joined`` (the first step the simulator waits for it in) it acks every step, idle or not:
+the ticks before that one were opened before the simulator had its join.
+
 In real-time mode the same node code runs unchanged: callbacks are called as messages arrive
 and the node reacts on every /time message.
 """
@@ -37,6 +46,8 @@ from apds_ros2.qos import qos_for
 
 StepCallback = Callable[[int, float], None]
 JOIN_POLL_PERIOD_S = 0.05
+IDLE_ACK_PERIOD = 10       # an idle member acks every step k with k % this == 0 all the same,
+                           # so that one that has died is still found out (and dropped)
 
 
 class LockstepParticipant:
@@ -47,10 +58,13 @@ class LockstepParticipant:
     """
 
     def __init__(self, node: Node, *, lockstep: bool, on_step: StepCallback,
-                 callback_group: Any = None) -> None:
+                 callback_group: Any = None, idle: Callable[[], bool] | None = None) -> None:
         self._node = node
         self.lockstep = lockstep
         self._on_step = on_step
+        self._idle = idle
+        self._idle_sent = False                  # our latest ack said idle
+        self._welcomed = False                   # a tick has answered our join
         self._group = callback_group
         self._subs: list[Subscription] = []
         self._gated: dict[str, Callable[[Any], None]] = {}
@@ -148,8 +162,11 @@ class LockstepParticipant:
 
     # --- holding a step (the lifecycle manager during an algorithm switch) ---------------
     def hold(self) -> None:
-        """Withhold the ack of the step being reacted to until ``release()``."""
+        """Withhold the ack of the step being reacted to (or the next) until ``release()``."""
         self._hold = True
+        if self._idle_sent and self._joined and self._ack_pub is not None:
+            # The simulator may not be waiting for us: from its next step on it will.
+            self._send(LockstepAck.KIND_WAKE, self._last_step)
 
     def release(self) -> None:
         """Send the withheld ack, if any."""
@@ -188,6 +205,8 @@ class LockstepParticipant:
             self._seen_tick_before_join = True
             self._last_step = int(tick.step)
             return
+        if not self._welcomed and self._ack.node in tick.joined:
+            self._welcomed = True                # from this step on our acks may say idle
         slot, counts = self._layout_slot, tick.counts
         due = {topic: counts[slot[topic]] if topic in slot else 0 for topic in self._gated}
         if self._first_tick_after_join:
@@ -225,8 +244,8 @@ class LockstepParticipant:
         self._on_step(step, float(tick.time))
         if self._hold:
             self._held_step = step
-        else:
-            self._send(LockstepAck.KIND_DONE, step)
+        elif due or not self._idle_sent or step % IDLE_ACK_PERIOD == 0:
+            self._send(LockstepAck.KIND_DONE, step)      # the steps the simulator waits in
 
     def _deliver(self, topic: str, n: int) -> None:
         buf, callback = self._buffer[topic], self._gated[topic]
@@ -236,7 +255,10 @@ class LockstepParticipant:
 
     def _send(self, kind: int, step: int) -> None:
         ack = self._ack            # one message reused: publish() serialises it at once
-        ack.kind, ack.step, ack.layout = kind, max(0, step), self._layout
+        idle = (kind == LockstepAck.KIND_DONE and self._welcomed and self._idle is not None
+                and not self._hold and bool(self._idle()))
+        self._idle_sent = idle
+        ack.kind, ack.step, ack.layout, ack.idle = kind, max(0, step), self._layout, idle
         published = self._published
         if kind != LockstepAck.KIND_DONE or len(published) != self._sent_topics:
             ack.topics = list(published)

@@ -141,7 +141,8 @@ class LifecycleManagerNode(Node):
         self._ds_restore = (self.create_client(SetDeliveryStatus, f'/{c.DS_NODE}/load_checkpoint',
                                                callback_group=self._group)
                             if c.DS_NODE in self._nodes else None)
-        self._gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
+        self._gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step,
+                                         idle=self._idle)
         self._gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
         if self._lockstep:
             self.create_subscription(LockstepAck, c.SS_READY, self._on_ss_ready,
@@ -240,6 +241,11 @@ class LifecycleManagerNode(Node):
         self._wanted_now = True
         if not self._lockstep:
             self._on_step(-1, 0.0)   # in real time there is no step to wait for
+
+    def _idle(self) -> bool:
+        """Lockstep: with no switch wanted and none under way a step without /algorithm
+        changes nothing here, so the simulator need not wait for this node in it."""
+        return not self.busy and self._wanted in (None, self._algorithm)
 
     def _on_ss_ready(self, ack: LockstepAck) -> None:
         self._acked[ack.node] = max(int(ack.step), self._acked.get(ack.node, -1))

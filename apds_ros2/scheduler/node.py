@@ -134,6 +134,7 @@ class SchedulerNode(LifecycleNode):
         self._ready_pub = None
         self._checkpoint_pub = None
         self._algorithm_seen = False
+        self._switch_step = False                     # the last step brought /algorithm
         self._snapshot_srvs = []
         self._bad_ids: set[int] = set()
         self._last_queue: list[PackageRequest] = []   # the latest ECS queue, raw
@@ -155,7 +156,8 @@ class SchedulerNode(LifecycleNode):
             self.create_service(GetSchedulerState, c.SS_GET_STATE, self._get_state),
             self.create_service(SetSchedulerState, c.SS_SET_STATE, self._set_state),
         ]
-        gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step)
+        gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step,
+                                   idle=self._idle)
         inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
                   gate.subscribe(Availability, c.AVAILABLE, self._on_available),
                   gate.subscribe(DeliveryStatus, c.DS_STATE, self._on_ds_status)]
@@ -267,7 +269,13 @@ class SchedulerNode(LifecycleNode):
     def _on_algorithm(self, msg: String) -> None:
         self._algorithm_seen = True
 
+    def _idle(self) -> bool:
+        """Lockstep: inactive, this node publishes nothing without input; but in the step that
+        brought /algorithm the manager may activate it before the next (docs/lockstep.md)."""
+        return not self.active and not self._switch_step
+
     def _on_step(self, step: int, t: float) -> None:
+        self._switch_step = self._algorithm_seen
         if self._algorithm_seen:
             self._algorithm_seen = False
             self._react(t)
