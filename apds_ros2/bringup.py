@@ -259,6 +259,12 @@ class ApdsSystem:
         if not any(n is node for n in self._destroyed):
             self._destroyed.append(node)
             node.destroy_node()
+            # rclpy 7.1's LifecycleNode.destroy_node leaves its state machine, which holds the
+            # node's handle: the node would stay in the graph (a ghost with the same name that
+            # a later graph capture or manager in this domain would meet).
+            machine = getattr(node, '_state_machine', None)
+            if machine is not None:
+                machine.destroy_when_not_in_use()
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
