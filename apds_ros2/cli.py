@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 from apds_ros2 import constants as c
 
 if TYPE_CHECKING:
+    from concurrent.futures import Future, ProcessPoolExecutor
+
     from apds_ros2.bringup import ApdsSystem, RunOptions
 
 COMMANDS: dict[str, tuple[str, Callable[[Sequence[str]], int]]] = {}
@@ -131,27 +133,37 @@ def demo(argv: Sequence[str]) -> int:
     by_alg: dict[str, dict] = {}
     capture = GraphCapture()
     started = time.monotonic()
-    for index, alg in enumerate(algorithms):
-        show = _progress_line(alg)
+    # The first run here (its graph is captured for the diagram), the others meanwhile in a
+    # process of their own on the second DDS domain: two cores, and the runs do not meet.
+    worker, later = _start_elsewhere(args, algorithms[1:], out)
+    try:
+        for index, alg in enumerate(algorithms):
+            if index == 0:
+                show = _progress_line(alg)
 
-        def progress(system: ApdsSystem, show: Callable = show, first: bool = index == 0) -> None:
-            show(system)
-            if first:
-                capture.offer(system)
+                def progress(system: ApdsSystem, show: Callable = show) -> None:
+                    show(system)
+                    capture.offer(system)
 
-        t0 = time.monotonic()
-        results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
-                           progress=progress)
-        if sys.stdout.isatty():
-            print()
-        wall = time.monotonic() - t0
-        results['wall_time'] = wall
-        by_alg[alg] = results
-        _say(f'[{alg}] {results["delivered"]}/{results["requested"]} delivered, '
-             f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
-             f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
-        if not results['complete']:
-            _say(f'[{alg}] the run did not complete: {results.get("end")}')
+                t0 = time.monotonic()
+                results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
+                                   progress=progress)
+                if sys.stdout.isatty():
+                    print()
+                wall = time.monotonic() - t0
+            else:
+                results, wall = later[alg].result()
+            results['wall_time'] = wall
+            by_alg[alg] = results
+            _say(f'[{alg}] {results["delivered"]}/{results["requested"]} delivered, '
+                 f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
+                 f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
+            if not results['complete']:
+                _say(f'[{alg}] the run did not complete: {results.get("end")}')
+    except BaseException:
+        if worker is not None:
+            worker.shutdown(wait=False, cancel_futures=True)
+        raise
     if capture.graph is None:
         _say('graph: not captured (the lifecycle manager never reported the APDS active); '
              'no diagram')
@@ -165,8 +177,12 @@ def demo(argv: Sequence[str]) -> int:
         optimum = 'exact'     # the table was measured with the spec's controller
     offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
                              agv=AgvParams(turn_clock=args.turn_clock))
-    written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
-                           optimum=optimum, offline_options=offline)
+    try:
+        written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
+                               optimum=optimum, offline_options=offline, helper=worker)
+    finally:
+        if worker is not None:
+            worker.shutdown()
     _say('')
     _say(table.text(by_alg, algorithms).rstrip())
     latest = [(r['latest_drop_off'], alg) for alg, r in by_alg.items()
@@ -189,6 +205,36 @@ def demo(argv: Sequence[str]) -> int:
     for path in sorted(set(written + sims), key=lambda q: q.name):
         _say(f'  {path}')
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
+
+
+def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float]:
+    """One run on DDS domain ``domain`` (a process of its own: rcl reads the domain at init);
+    its results and its wall time."""
+    import os
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    from apds_ros2.bringup import run_once
+    t0 = time.monotonic()
+    results = run_once(options)
+    return results, time.monotonic() - t0
+
+
+def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
+                     out: Path) -> tuple[ProcessPoolExecutor | None, dict[str, Future]]:
+    """A worker process, and in it the runs of ``algorithms`` one after another on the second
+    DDS domain (constants.SECOND_DOMAIN_OFFSET), beside the run in this process; the worker
+    then draws half the report's plots."""
+    if not algorithms:
+        return None, {}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from apds_ros2.shim.harness import second_domain
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
+    domain = second_domain()
+    futures = {alg: pool.submit(_run_in_domain,
+                                run_options(args, alg, str(out / f'sim-{alg}.json')), domain)
+               for alg in algorithms}
+    return pool, futures
 
 
 @command('run', 'one run of the whole system (or the APDS alone with --no-sim)')

@@ -10,10 +10,13 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from apds_ros2.ecs.world import rounded
 from apds_ros2.report import table
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor
 
 PACKAGE_FIELDS = ('id', 'house', 'arrival', 'deadline', 'delivery_time', 'picked_up',
                   'dropped_off', 'lateness')
@@ -234,8 +237,13 @@ def report_markdown(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
 
 def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
                  plots: bool = True, graph: Mapping[str, Any] | None = None,
-                 optimum: str = 'table', offline_options: Any = None) -> list[Path]:
+                 optimum: str = 'table', offline_options: Any = None,
+                 helper: Executor | None = None) -> list[Path]:
     """Write the report files into ``out``; returns their paths.
+
+    ``helper``: an executor of another process that draws the per-algorithm plots of every
+    algorithm but the first meanwhile (the pictures are most of the report's time; the files
+    are the same).
 
     ``optimum``/``offline_options``: how the optimal schedule is computed
     (``optimal_comparison``).
@@ -261,12 +269,20 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
         written.append(graph_file)
     if plots:
         from apds_ros2.report import plots as plotting
-        written += plotting.write_plots(out, by_algorithm)
+        algs = list(by_algorithm)
+        elsewhere = None
+        if helper is not None and len(algs) > 1:
+            elsewhere = helper.submit(plotting.write_plots, out, by_algorithm, only=algs[1:],
+                                      lateness=False)
+        written += plotting.write_plots(out, by_algorithm,
+                                        only=algs[:1] if elsewhere is not None else None)
         if graph is None and graph_file.is_file():
             graph = json.loads(graph_file.read_text())
         if graph is not None:
             from apds_ros2.report import diagram
             written += diagram.write(graph, out)
+        if elsewhere is not None:
+            written += elsewhere.result()
     written.append(out / 'report.md')
     sims = [out / f'sim-{alg}.json' for alg in by_algorithm if (out / f'sim-{alg}.json').is_file()]
     (out / 'report.md').write_text(report_markdown(out, by_algorithm, optimal, written + sims))

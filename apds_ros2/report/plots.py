@@ -379,9 +379,12 @@ def lateness_plot(by_algorithm: Mapping[str, Results], path: Path) -> Path:
 # --- all of them -----------------------------------------------------------------------------
 
 def write_plots(out: Path, by_algorithm: Mapping[str, Results],
-                track: Track | None = None) -> list[Path]:
+                track: Track | None = None, only: Sequence[str] | None = None,
+                lateness: bool = True) -> list[Path]:
     """Every plot for ``by_algorithm`` into ``out``; the per-algorithm ones share their scales
-    so that the algorithms compare at a glance."""
+    so that the algorithms compare at a glance. ``only``: the per-algorithm plots of these
+    algorithms alone (on the scales of all), and ``lateness=False`` without the lateness plot,
+    so that two processes can share the work and write the same files."""
     track = track or default_track()
     out.mkdir(parents=True, exist_ok=True)
     traces = {alg: _trace(r) for alg, r in by_algorithm.items()}
@@ -394,12 +397,15 @@ def write_plots(out: Path, by_algorithm: Mapping[str, Results],
     gantt_end = max([t_end, *near]) * 1.03
     written: list[Path] = []
     for alg, results in by_algorithm.items():
+        if only is not None and alg not in only:
+            continue
         written.append(track_plot(results, alg, out / f'track-{alg}.png', track, e_max=e_max))
         written.append(displacement_plot(results, alg, out / f'displacement-{alg}.png',
                                          track.half_width, t_max=t_end))
         written.append(gantt_plot(results, alg, out / f'gantt-{alg}.png', track,
                                   t_max=gantt_end))
-    written.append(lateness_plot(by_algorithm, out / 'lateness.png'))
+    if lateness:
+        written.append(lateness_plot(by_algorithm, out / 'lateness.png'))
     return written
 
 
