@@ -31,8 +31,9 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
-def _progress_line(label: str) -> Callable:
-    """A one-line progress display: sim time, deliveries done/total, AGV state and DS phase."""
+def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
+    """A one-line progress display: sim time, deliveries done/total, AGV state and DS phase
+    (into ``sink`` instead, for a run in another process to be shown after)."""
     interactive = sys.stdout.isatty()
     last = {'text': ''}
 
@@ -47,7 +48,9 @@ def _progress_line(label: str) -> Callable:
         if text == last['text']:
             return
         last['text'] = text
-        if interactive:
+        if sink is not None:
+            sink.append(text)
+        elif interactive:
             print('\r' + text.ljust(100), end='', flush=True)
         else:
             print(text, flush=True)
@@ -152,7 +155,9 @@ def demo(argv: Sequence[str]) -> int:
                     print()
                 wall = time.monotonic() - t0
             else:
-                results, wall = later[alg].result()
+                results, wall, lines = later[alg].result()
+                for text in lines[-1:] if sys.stdout.isatty() else lines:
+                    print(text, flush=True)
             results['wall_time'] = wall
             by_alg[alg] = results
             _say(f'[{alg}] {results["delivered"]}/{results["requested"]} delivered, '
@@ -207,15 +212,16 @@ def demo(argv: Sequence[str]) -> int:
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
 
 
-def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float]:
+def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float, list[str]]:
     """One run on DDS domain ``domain`` (a process of its own: rcl reads the domain at init);
-    its results and its wall time."""
+    its results, its wall time and its progress lines."""
     import os
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     from apds_ros2.bringup import run_once
+    lines: list[str] = []
     t0 = time.monotonic()
-    results = run_once(options)
-    return results, time.monotonic() - t0
+    results = run_once(options, progress=_progress_line(options.algorithm, lines))
+    return results, time.monotonic() - t0, lines
 
 
 def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],

@@ -16,7 +16,7 @@ from apds_ros2.ecs.world import rounded
 from apds_ros2.report import table
 
 if TYPE_CHECKING:
-    from concurrent.futures import Executor
+    from concurrent.futures import Executor, Future
 
 PACKAGE_FIELDS = ('id', 'house', 'arrival', 'deadline', 'delivery_time', 'picked_up',
                   'dropped_off', 'lateness')
@@ -242,8 +242,8 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     """Write the report files into ``out``; returns their paths.
 
     ``helper``: an executor of another process that draws the per-algorithm plots of every
-    algorithm but the first meanwhile (the pictures are most of the report's time; the files
-    are the same).
+    algorithm but the first, and the diagram, meanwhile (the pictures are most of the report's
+    time; the files are the same).
 
     ``optimum``/``offline_options``: how the optimal schedule is computed
     (``optimal_comparison``).
@@ -255,6 +255,20 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
+    graph_file = out / 'graph.json'
+    drawn = graph if graph is not None or not plots or not graph_file.is_file() else json.loads(
+        graph_file.read_text())
+    pictures: list[Future] = []        # drawn by the helper meanwhile
+    if plots:
+        from apds_ros2.report import diagram
+        from apds_ros2.report import plots as plotting
+        algs = list(by_algorithm)
+        if helper is not None and len(algs) > 1:
+            pictures.append(helper.submit(plotting.write_plots, out, by_algorithm,
+                                          only=algs[1:], lateness=False))
+            if drawn is not None:
+                pictures.append(helper.submit(diagram.write, drawn, out))
+                drawn = None
     doc: dict[str, Any] = {alg: summary(r) for alg, r in by_algorithm.items()}
     optimal = optimal_comparison(by_algorithm, optimum, offline_options)
     if optimal is not None:
@@ -263,26 +277,16 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     (out / 'table.md').write_text(table.markdown(by_algorithm))
     (out / 'table.csv').write_text(table.csv_text(by_algorithm))
     written += [out / 'results.json', out / 'table.md', out / 'table.csv']
-    graph_file = out / 'graph.json'
     if graph is not None:
         graph_file.write_text(json.dumps(rounded(dict(graph)), indent=1, sort_keys=True) + '\n')
         written.append(graph_file)
     if plots:
-        from apds_ros2.report import plots as plotting
-        algs = list(by_algorithm)
-        elsewhere = None
-        if helper is not None and len(algs) > 1:
-            elsewhere = helper.submit(plotting.write_plots, out, by_algorithm, only=algs[1:],
-                                      lateness=False)
         written += plotting.write_plots(out, by_algorithm,
-                                        only=algs[:1] if elsewhere is not None else None)
-        if graph is None and graph_file.is_file():
-            graph = json.loads(graph_file.read_text())
-        if graph is not None:
-            from apds_ros2.report import diagram
-            written += diagram.write(graph, out)
-        if elsewhere is not None:
-            written += elsewhere.result()
+                                        only=algs[:1] if pictures else None)
+        if drawn is not None:
+            written += diagram.write(drawn, out)
+        for future in pictures:
+            written += future.result()
     written.append(out / 'report.md')
     sims = [out / f'sim-{alg}.json' for alg in by_algorithm if (out / f'sim-{alg}.json').is_file()]
     (out / 'report.md').write_text(report_markdown(out, by_algorithm, optimal, written + sims))
