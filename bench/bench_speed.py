@@ -103,6 +103,18 @@ def thread_groups(before: dict, after: dict) -> dict[str, float]:
     return dict(groups)
 
 
+def never_idle() -> None:
+    """For ``--never-idle``: every participant acks every step, as before idle members (the
+    SS not in use, the manager between switches) were let off (docs/performance.md)."""
+    from apds_ros2.lockstep import participant
+    init = participant.LockstepParticipant.__init__
+
+    def patched(self, *args, **kwargs) -> None:
+        kwargs['idle'] = None
+        init(self, *args, **kwargs)
+    participant.LockstepParticipant.__init__ = patched
+
+
 def in_process(algorithm: str, executor: str, with_threads: bool = False) -> dict:
     """One run as bringup.run_once does it, timed end to end and from step 0 to the end."""
     import rclpy
@@ -165,8 +177,9 @@ def isolated(algorithm: str, executor: str, with_threads: bool = False) -> dict:
     """``in_process`` in a fresh process of its own (``--one``), as ./apds run would be: runs
     in one process leave nodes behind (ApdsSystem.close), which later runs would meet."""
     cmd = [sys.executable, __file__, '--one', executor, algorithm]
-    proc = subprocess.run(cmd + (['--threads'] if with_threads else []), cwd=ROOT,
-                          capture_output=True, text=True)
+    cmd += ['--threads'] if with_threads else []
+    cmd += ['--never-idle'] if _NEVER_IDLE else []
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     for line in reversed(proc.stdout.splitlines()):
         if line.startswith(RESULT):
             return json.loads(line[len(RESULT):])
@@ -174,6 +187,7 @@ def isolated(algorithm: str, executor: str, with_threads: bool = False) -> dict:
 
 
 RESULT = 'BENCH_RESULT '
+_NEVER_IDLE: list[bool] = []     # --never-idle given
 
 
 def offline(algorithm: str) -> dict:
@@ -345,12 +359,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--no-profile', action='store_true')
     p.add_argument('--one', nargs=2, metavar=('EXECUTOR', 'ALGORITHM'), help=SUPPRESS)
     p.add_argument('--threads', action='store_true', help=SUPPRESS)
+    p.add_argument('--never-idle', action='store_true',
+                   help='in-process runs with every lockstep participant acking every step '
+                        '(the protocol before idle members; to measure what that saves)')
     p.add_argument('--only', default='',
                    help='comma-separated configurations to run (offline, events, single, '
                         'multi-scripts-events, multi-scripts-single, multi-timed-spin-events, '
                         'demo)')
     args = p.parse_args(argv)
     ensure_domain()
+    if args.never_idle:
+        _NEVER_IDLE.append(True)
+        never_idle()
     if args.one:
         r = in_process(args.one[1], args.one[0], with_threads=args.threads)
         print(RESULT + json.dumps(r), flush=True)
