@@ -8,6 +8,7 @@ from collections.abc import Iterator
 
 import pytest
 import rclpy
+from rclpy._rclpy_pybind11 import InvalidHandle
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
@@ -43,7 +44,12 @@ class SpinningExecutor:
 
     def _run(self) -> None:
         while not self._stop.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except InvalidHandle:
+                # A test destroyed a node (removed from the executor on its own thread) while
+                # this spin held its entities in the wait set: the next spin no longer has it.
+                continue
 
     def add(self, *nodes) -> None:
         for node in nodes:

@@ -121,6 +121,7 @@ def ros(context, spinning, tmp_path):
         def remove(node: Node) -> None:
             spinning.executor.remove_node(node)
             nodes.remove(node)
+            time.sleep(0.1)          # let a spin under way let go of the node's entities
             node.destroy_node()
 
     yield Ros
