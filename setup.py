@@ -32,7 +32,7 @@ setup(
             f'lifecycle_manager = {PACKAGE}.manager.node:main',
             f'ecs_sim = {PACKAGE}.ecs.node:main',
             f'ros_shim_bridge = {PACKAGE}.bridge.node:main',
-            f'apds_bringup = {PACKAGE}.bringup:main',
+            f'apds_bringup = {PACKAGE}.system.bringup:main',
         ],
     },
 )

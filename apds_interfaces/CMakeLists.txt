@@ -3,6 +3,7 @@ project(apds_interfaces)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 
 # Alphabetical; each file opens with who publishes it and why (docs/interfaces.md).
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -13,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/DeliveryStatus.msg"
   "msg/LockstepAck.msg"
   "msg/LockstepTick.msg"
+  "msg/ManagedNodeEvent.msg"
   "msg/PackageQueue.msg"
   "msg/PackageRequest.msg"
   "msg/PickupRequest.msg"
@@ -24,6 +26,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SetDeliveryStatus.srv"
   "srv/SetSchedulerState.srv"
   "srv/SubmitRequest.srv"
+  DEPENDENCIES builtin_interfaces
 )
 
 ament_export_dependencies(rosidl_default_runtime)

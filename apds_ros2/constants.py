@@ -31,6 +31,8 @@ AGV_STATE: Final = '/apds/agv/state'        # AgvState, AGV -> watchers
 DS_STATE: Final = '/apds/ds/state'          # DeliveryStatus, DS -> watchers
 SS_READY: Final = '/apds/ss/ready'          # LockstepAck, SS -> manager: done with the step
                                             # in which /algorithm changed (lockstep switch)
+APDS_EVENTS: Final = '/apds/events'         # SimEvent, APDS -> anyone: inputs refused, why
+LIFECYCLE_EVENTS: Final = '/apds/lifecycle/events'  # ManagedNodeEvent, manager -> supervisors
 
 # --- Simulator additions ------------------------------------------------------------------
 CLOCK: Final = '/clock'                     # rosgraph_msgs/Clock, ECS -> use_sim_time nodes

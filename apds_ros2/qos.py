@@ -45,6 +45,8 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     c.DELIVERED: EVENT,
     c.SELECTED: EVENT,
     c.EVENTS: EVENT,
+    c.APDS_EVENTS: EVENT,
+    c.LIFECYCLE_EVENTS: EVENT,
     c.ACK: EVENT,
     c.SS_READY: EVENT,
     c.TIME: STREAM,

@@ -41,7 +41,7 @@ from typing import Any
 import yaml
 
 from apds_ros2 import constants as c
-from apds_ros2.bench_cli import (
+from apds_ros2.tools.bench import (
     bench_args,
     ensure_domain,
     figure,
@@ -149,7 +149,7 @@ def run(sim_seconds: float | None, rtf: float, executor: str, probe_on: bool) ->
     import rclpy
     from rclpy.context import Context
 
-    from apds_ros2.bringup import ApdsSystem, RunOptions
+    from apds_ros2.system.bringup import ApdsSystem, RunOptions
     with tempfile.TemporaryDirectory() as tmp:
         options = RunOptions(mode='realtime', real_time_factor=rtf, algorithm=c.FCFS,
                              scenario=scenario_file(Path(tmp), sim_seconds),

@@ -5,7 +5,7 @@ process (start-up to shut-down) counts.
 
 * in process: ``apds_bringup --algorithm A --executor E`` (every node and the simulator in one
   process, as ./apds run), for E = events and single (single once, FCFS only: ~2.5 min);
-* one process per node (apds_ros2/multiproc.py), per process and summed: the console scripts
+* one process per node (apds_ros2/system/multiproc.py), per process and summed: the console scripts
   as shipped on the EventsExecutor (node_support's default), and with APDS_EXECUTOR=single
   (FCFS only);
 * a floor: ``python -c 'import rclpy; rclpy.init(); Node(...)'`` in one process, for what
@@ -27,7 +27,8 @@ import time
 from pathlib import Path
 
 from apds_ros2 import constants as c
-from apds_ros2.bench_cli import (
+from apds_ros2.system.multiproc import ProcessOptions, executable, run_processes
+from apds_ros2.tools.bench import (
     ROOT,
     bench_args,
     ensure_domain,
@@ -38,7 +39,6 @@ from apds_ros2.bench_cli import (
     spread,
     write_result,
 )
-from apds_ros2.multiproc import ProcessOptions, executable, run_processes
 
 COMMAND = './apds bench resources'
 FLOOR = ("import rclpy, time; from rclpy.node import Node; rclpy.init(); n = Node('floor'); "
@@ -65,7 +65,8 @@ def waited(argv: list[str], env: dict | None = None) -> dict:
 def in_process(algorithm: str, executor: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         results = Path(tmp) / 'results.json'
-        out = waited([*executable('apds_bringup', 'apds_ros2.bringup'), '--algorithm', algorithm,
+        out = waited([*executable('apds_bringup', 'apds_ros2.system.bringup'),
+                      '--algorithm', algorithm,
                       '--executor', executor, '--results', str(results)])
         r = json.loads(results.read_text())
     out['sim_time'] = r['time']

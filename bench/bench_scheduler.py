@@ -18,7 +18,9 @@ import random
 import sys
 import time
 
-from apds_ros2.bench_cli import (
+from apds_ros2.package import Package
+from apds_ros2.scheduler.policies import HeapOrder, NaiveScan, edf_key, fcfs_key
+from apds_ros2.tools.bench import (
     bench_args,
     figure,
     figures_table,
@@ -27,7 +29,6 @@ from apds_ros2.bench_cli import (
     spread,
     write_result,
 )
-from apds_ros2.scheduler.policies import HeapOrder, NaiveScan, Package, edf_key, fcfs_key
 
 SIZES = (10, 100, 1_000, 10_000, 100_000)
 KEYS = {'FCFS': fcfs_key, 'EDF': edf_key}

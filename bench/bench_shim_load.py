@@ -177,7 +177,7 @@ def start_endpoint(port: int, duration: float) -> subprocess.Popen:
         raise SystemExit('set ROS_DOMAIN_ID to a free DDS domain (or pass --url)')
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return subprocess.Popen(
-        [sys.executable, '-m', 'apds_ros2.cli', 'sim', '--port', str(port), '--rtf', '2',
+        [sys.executable, '-m', 'apds_ros2.tools.cli', 'sim', '--port', str(port), '--rtf', '2',
          '--duration', str(duration)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
 

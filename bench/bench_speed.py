@@ -2,12 +2,12 @@
 ROS 2 graph, as a multiple of real time (simulated seconds / wall seconds) and of the course
 simulator's 2x, brought up four ways, against the same composition without ROS:
 
-* offline     run_offline (apds_ros2/offline.py): the same machines and world, no ROS; the
+* offline     run_offline (apds_ros2/system/offline.py): the same machines and world, no ROS; the
               ceiling, byte-identical results.
 * events      one process, every node on rclpy.experimental.EventsExecutor (./apds run's
               default), as bringup.run_once does it.
 * single      one process, SingleThreadedExecutor.
-* multi       one process per node (apds_ros2/multiproc.py): the console scripts as shipped
+* multi       one process per node (apds_ros2/system/multiproc.py): the console scripts as shipped
               (APDS_EXECUTOR events = node_support's default, then single), and the same
               mains through multiproc's 'timed-spin' launcher (the spin node_support.run_node
               now has; it hung on EventsExecutor.spin() before, docs/performance.md).
@@ -47,7 +47,7 @@ from argparse import SUPPRESS
 from pathlib import Path
 
 from apds_ros2 import constants as c
-from apds_ros2.bench_cli import (
+from apds_ros2.tools.bench import (
     ROOT,
     bench_args,
     ensure_domain,
@@ -120,7 +120,7 @@ def in_process(algorithm: str, executor: str, with_threads: bool = False) -> dic
     import rclpy
     from rclpy.context import Context
 
-    from apds_ros2.bringup import ApdsSystem, RunOptions
+    from apds_ros2.system.bringup import ApdsSystem, RunOptions
     options = RunOptions(algorithm=algorithm, executor=executor, timeout=3600.0)
     marks: dict[str, float] = {}
     before = thread_cpu() if with_threads else {}
@@ -191,7 +191,7 @@ _NEVER_IDLE: list[bool] = []     # --never-idle given
 
 
 def offline(algorithm: str) -> dict:
-    from apds_ros2.offline import OfflineOptions, run_offline
+    from apds_ros2.system.offline import OfflineOptions, run_offline
     cpu0 = cpu_seconds()
     t0 = time.perf_counter()
     r = run_offline(OfflineOptions(algorithm=algorithm))
@@ -204,8 +204,8 @@ _multi_domain: list[int] = []
 
 
 def multi(algorithm: str, launcher: str, executor: str, start_timeout: float | None) -> dict:
-    from apds_ros2.bench_cli import second_domain
-    from apds_ros2.multiproc import ProcessOptions, run_processes
+    from apds_ros2.system.multiproc import ProcessOptions, run_processes
+    from apds_ros2.tools.bench import second_domain
     if not _multi_domain:
         _multi_domain.append(second_domain())
     run = run_processes(ProcessOptions(algorithm=algorithm, launcher=launcher, executor=executor,
@@ -246,7 +246,7 @@ def demo() -> dict:
 # --- the profile ------------------------------------------------------------------------------
 PROFILED_RUN = """
 import sys
-from apds_ros2.bringup import RunOptions, run_once
+from apds_ros2.system.bringup import RunOptions, run_once
 run_once(RunOptions(algorithm='FCFS', executor='events', timeout=3600.0))
 """
 CATEGORIES = (

@@ -31,7 +31,9 @@ import time
 
 from apds_ros2 import constants as c
 from apds_ros2.agv import machine, tracker
-from apds_ros2.bench_cli import (
+from apds_ros2.ecs.world import World
+from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.tools.bench import (
     bench_args,
     figure,
     figures_table,
@@ -39,8 +41,6 @@ from apds_ros2.bench_cli import (
     markdown_table,
     write_result,
 )
-from apds_ros2.ecs.world import World
-from apds_ros2.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import default_track
 
 COMMAND = './apds bench tracking'

@@ -7,7 +7,7 @@
 The four managed APDS nodes are respawned when their process dies (launch's ``respawn``),
 and the lifecycle manager, told so (``respawn: external``), waits for each, configures it,
 restores its checkpoint and activates it (docs/reliability.md). These machines have no
-`launch` package (it is not on PyPI); ``python -m apds_ros2.multiproc --respawn`` starts and
+`launch` package (it is not on PyPI); ``python -m apds_ros2.system.multiproc --respawn`` starts and
 supervises the same processes without it.
 """
 

@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from apds_ros2.track.geometry import Track, build_track  # noqa: E402
 
-DEFAULT_IMAGE = ROOT.parent / 'shared' / 'reference' / 'figures' / 'fig7-simulator-route.png'
+DEFAULT_IMAGE = ROOT / 'docs' / 'figures' / 'fig7-simulator-route.png'   # the spec's Figure 7
 TRACK_OUT = ROOT / 'apds_ros2' / 'data' / 'course_track.yaml'
 OVERLAY_OUT = ROOT / 'docs' / 'track-overlay.png'
 

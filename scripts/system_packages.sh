@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Debian packages the tests need beyond Python: headless Chromium and its WebDriver, for the
-# web page's browser test (test/test_web_ui.py). Idempotent: installs only what is missing,
+# web page's browser test (test/shim/test_web_ui.py). Idempotent: installs only what is missing,
 # prints one line either way. Run as root (bootstrap.sh calls it; CI runs as root).
 set -euo pipefail
 PACKAGES=(chromium chromium-driver)

@@ -18,23 +18,15 @@ from std_msgs.msg import Float64
 
 from apds_interfaces.msg import AgvCommand, AgvState
 from apds_ros2 import constants as c
+from apds_ros2.agv import controllers
 from apds_ros2.agv import machine as m
-from apds_ros2.agv import tracker
+from apds_ros2.lockstep.join import JOIN_SETTLE_PARAMETER, join_when_settled
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, guarded, run_node
 from apds_ros2.qos import qos_for
-from apds_ros2.scheduler.node import JOIN_SETTLE_PARAMETER, join_when_settled
 
 _ACTIONS = {AgvCommand.ACTION_STOP: 'stop', AgvCommand.ACTION_START: 'start',
             AgvCommand.ACTION_TURN_AROUND: 'turn_around'}
-
-
-CONTROLLERS = {
-    'spec': (m.react, lambda p: m.AgvParams(**p), m.initial_state),
-    'tracker': (tracker.react, lambda p: tracker.TrackerParams(
-        speed=p['straight_speed'], turn_around_rate=p['turn_around_rate']),
-        tracker.initial_state),
-}
 
 
 class AgvNode(LifecycleNode):
@@ -78,13 +70,9 @@ class AgvNode(LifecycleNode):
     # --- lifecycle ------------------------------------------------------------------------
     @guarded
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self._controller not in CONTROLLERS:
-            raise ValueError(f'controller must be one of {sorted(CONTROLLERS)}, '
-                             f'not {self._controller!r}')
-        self._react, make_params, make_state = CONTROLLERS[self._controller]
-        self._params = make_params(self._p)
-        self._initial = make_state
-        self._state = make_state()
+        ctl = controllers.from_values(self._controller, self._p)
+        self._react, self._params, self._initial = ctl.react, ctl.params, ctl.initial_state
+        self._state = ctl.initial_state()
         for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
             self._pubs[topic] = self.create_lifecycle_publisher(Float64, topic, qos_for(topic))
         self._pubs[c.AGV_STATE] = self.create_lifecycle_publisher(

@@ -70,8 +70,8 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
     from rclpy.parameter import Parameter
 
     from apds_ros2.bridge.node import RosShimBridgeNode
-    from apds_ros2.bringup import ApdsSystem, RunOptions
     from apds_ros2.shim.runtime import spin_until, stop_on_signals
+    from apds_ros2.system.bringup import ApdsSystem, RunOptions
 
     options = RunOptions(mode='realtime', with_sim=False, executor=args.executor,
                          timeout=float('inf'), algorithm=args.algorithm,

@@ -47,8 +47,6 @@ from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import EVENT, qos_for
 from apds_ros2.track.geometry import default_track
 
-EVENTS = '/apds/events'    # SimEvent: the lifecycle manager's APDS_EVENTS, inputs refused
-
 
 class RosShimBridgeNode(Node):
     """Bridges a ros_shim-protocol simulator at ``url`` to the project's ROS 2 topics."""
@@ -79,7 +77,7 @@ class RosShimBridgeNode(Node):
                                           c.ANGLE_POSITION_SPEC, c.DISPLACEMENT)]
         outputs += [(PackageQueue, c.REQUEST), (String, c.ALGORITHM)]
         self._pubs = {t: self.create_publisher(m, t, qos_for(t)) for m, t in outputs}
-        self._events = self.create_publisher(SimEvent, EVENTS, EVENT)
+        self._events = self.create_publisher(SimEvent, c.APDS_EVENTS, EVENT)
         for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
             self.create_subscription(Float64, topic,
                                      lambda m, t=topic: self._forward(t, float(m.data), True),

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from apds_ros2 import constants as c
-from apds_ros2.scheduler.policies import Package
+from apds_ros2.package import NO_PACKAGE, Package
 from apds_ros2.track.geometry import Track
 
 
@@ -38,7 +38,6 @@ class Action(StrEnum):
     TURN_AROUND = 'turn_around'
 
 
-NO_PACKAGE = 0
 
 
 @dataclass(frozen=True)

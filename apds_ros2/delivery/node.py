@@ -25,24 +25,18 @@ from apds_interfaces.msg import (
     DeliveryReport,
     DeliveryStatus,
     PackageQueue,
-    PackageRequest,
     PickupRequest,
     Selection,
 )
 from apds_interfaces.srv import SetDeliveryStatus
 from apds_ros2 import constants as c
 from apds_ros2.delivery import machine as m
+from apds_ros2.lockstep.join import JOIN_SETTLE_PARAMETER, join_when_settled
 from apds_ros2.lockstep.participant import LockstepParticipant
+from apds_ros2.messages import message_problem, package_from_msg, state_from_status, status_msg
 from apds_ros2.node_support import declare, guarded, run_node
+from apds_ros2.package import Package
 from apds_ros2.qos import qos_for
-from apds_ros2.scheduler.node import (
-    JOIN_SETTLE_PARAMETER,
-    join_when_settled,
-    package_from_msg,
-    package_to_msg,
-    valid_package,
-)
-from apds_ros2.scheduler.policies import Package
 from apds_ros2.track.geometry import CCW, CW, Track, default_track, load_track
 
 _ACTION = {m.Action.STOP: AgvCommand.ACTION_STOP, m.Action.START: AgvCommand.ACTION_START,
@@ -50,45 +44,6 @@ _ACTION = {m.Action.STOP: AgvCommand.ACTION_STOP, m.Action.START: AgvCommand.ACT
 _DIRECTION = {CCW: AgvCommand.DIRECTION_CCW, CW: AgvCommand.DIRECTION_CW, 0: 0}
 LOAD_CHECKPOINT = '~/load_checkpoint'   # SetDeliveryStatus: the manager restores a restarted DS
 MAX_SELECTIONS = 100                    # selections held for the machine at most
-
-
-def status_msg(s: m.DsState, t: float) -> DeliveryStatus:
-    """The DS's phase and checkpoint, as published on /apds/ds/state."""
-    none = PackageRequest()
-    return DeliveryStatus(
-        phase=s.phase.value, package_id=s.package.id if s.package else m.NO_PACKAGE,
-        delivered_count=s.delivered_count, time=t,
-        package=package_to_msg(s.package) if s.package else none,
-        waiting=package_to_msg(s.waiting) if s.waiting else none,
-        announced=s.announced, seq=s.seq, last_delivered_id=s.last_delivered_id,
-        reports=s.reports, reported_at=math.nan if s.reported_at is None else s.reported_at)
-
-
-def state_from_status(msg: DeliveryStatus) -> m.DsState:
-    """The machine state a checkpoint describes (ValueError if it describes none)."""
-    try:
-        phase = m.Phase(msg.phase)
-    except ValueError:
-        raise ValueError(f'unknown phase {msg.phase!r}') from None
-
-    def package(p: PackageRequest, what: str) -> Package | None:
-        if p.id == PackageRequest.ID_UNASSIGNED:
-            return None
-        reason = valid_package(p)
-        if reason is not None:
-            raise ValueError(f'{what} package {p.id}: {reason}')
-        return package_from_msg(p)
-    on_board = package(msg.package, 'on-board')
-    if (on_board is None) != (phase in (m.Phase.AT_STATION, m.Phase.RETURNING)):
-        raise ValueError(f'phase {phase.value} with {"no" if on_board is None else "a"} '
-                         'package on board')
-    reported_at = float(msg.reported_at)
-    return m.DsState(
-        phase=phase, package=on_board, announced=bool(msg.announced),
-        waiting=package(msg.waiting, 'kept'),
-        reported_at=reported_at if math.isfinite(reported_at) else None,
-        reports=int(msg.reports), delivered_count=int(msg.delivered_count),
-        last_delivered_id=int(msg.last_delivered_id), seq=int(msg.seq))
 
 
 def _key(s: m.DsState) -> tuple:
@@ -222,7 +177,7 @@ class DeliveryNode(LifecycleNode):
 
     def _on_selection(self, msg: Selection) -> None:
         p, log, s = msg.package, self.get_logger(), self._state
-        reason = valid_package(p)
+        reason = message_problem(p)
         if reason is not None:
             log.error(f'ignored selection of package {p.id}: {reason}')
             return

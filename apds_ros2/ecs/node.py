@@ -51,6 +51,7 @@ from apds_ros2.ecs.scenario import (
     load_scenario,
 )
 from apds_ros2.lockstep.coordinator import LockstepCoordinator
+from apds_ros2.messages import package_to_msg
 from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import qos_for
 from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
@@ -523,10 +524,7 @@ class EcsSimNode(Node):
         if world.queue_version != self._sent_queue_version or k % self._request_every == 0:
             self._sent_queue_version = world.queue_version
             self._send(pubs[c.REQUEST], PackageQueue(time=t, packages=[
-                PackageRequest(id=p.id, house_number=p.house, location_x=p.location_x,
-                               location_y=p.location_y, delivery_time=p.delivery_time,
-                               deadline=p.deadline, arrival_time=p.arrival)
-                for p in world.queue]))
+                package_to_msg(p.as_package()) for p in world.queue]))
         if world.algorithm != self._sent_algorithm:
             self._sent_algorithm = world.algorithm
             self._send(pubs[c.ALGORITHM], String(data=world.algorithm))

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.package import Package
 from apds_ros2.track.geometry import Track
 
 # Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*).
@@ -34,7 +35,7 @@ BACK_ON_TRACK = 'back_on_track'
 ALGORITHM = 'algorithm'
 LOCKSTEP_DROPPED = 'lockstep_dropped'   # a lockstep member was dropped (node-level)
 
-# Where a package came from (Package.source).
+# Where a package came from (PackageRecord.source).
 FROM_SCENARIO = 'scenario'
 FROM_TOPIC = 'topic'
 FROM_SERVICE = 'service'
@@ -84,8 +85,8 @@ class Event:
 
 
 @dataclass
-class Package:
-    """One package's record: the request and what became of it."""
+class PackageRecord:
+    """The simulator's record of one package: the request and what became of it."""
 
     id: int
     house: int
@@ -109,8 +110,14 @@ class Package:
         out['lateness'] = self.lateness
         return out
 
+    def as_package(self) -> Package:
+        """The package as the APDS sees it in the queue (/request)."""
+        return Package(id=self.id, house_number=self.house, location_x=self.location_x,
+                       location_y=self.location_y, delivery_time=self.delivery_time,
+                       deadline=self.deadline, arrival_time=self.arrival)
 
-def metrics(packages: Iterable[Package]) -> dict[str, Any]:
+
+def metrics(packages: Iterable[PackageRecord]) -> dict[str, Any]:
     """The course's two metrics over a set of records.
 
     ``max_lateness`` = max over delivered packages of (drop-off - deadline);
@@ -203,7 +210,7 @@ class World:
         # Start of the current unbroken interval of standing still (set when an interval is
         # integrated with all velocities zero, cleared when one is integrated moving).
         self._still_since: float | None = None
-        self.packages: dict[int, Package] = {}
+        self.packages: dict[int, PackageRecord] = {}
         self._next_id = 1
         self._dropped_off = 0            # packages delivered (the queue is the others)
         self.carried: int | None = None
@@ -370,7 +377,7 @@ class World:
                                           f'and not delivered (the limit is {MAX_QUEUE})')
         pid = self._next_id
         self._next_id += 1
-        self.packages[pid] = Package(
+        self.packages[pid] = PackageRecord(
             id=pid, house=int(house), location_x=float(location_x), location_y=float(location_y),
             delivery_time=float(delivery_time), deadline=float(deadline), arrival=self.time,
             source=source)

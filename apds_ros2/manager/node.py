@@ -15,7 +15,7 @@ Given a ``respawn`` hook (``ApdsSystem.respawn`` in one process), the manager ha
 of that kind made, configures it, loads the last checkpoint the old one published (the DS's
 /apds/ds/state, the active SS's ~/checkpoint, both kept here because a latched sample dies
 with its writer), and activates it as at bring-up; in lockstep it holds the step meanwhile.
-With ``respawn: external`` (one process per node, apds_ros2/multiproc.py) whoever started the
+With ``respawn: external`` (one process per node, apds_ros2/system/multiproc.py) whoever started the
 node restarts its process, as launch's ``respawn`` does, and the manager only waits for the
 fresh node to answer before doing the same. A node that answers *unconfigured* while the APDS
 is up was restarted behind the manager's back (it may be back before the heartbeat misses it):
@@ -50,7 +50,6 @@ from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import EVENT, STATE, qos_for
 
-APDS_EVENTS = '/apds/events'    # SimEvent: inputs the APDS refused, with the reason
 MAX_ALGORITHM_CHARS = 16        # an /algorithm value longer than this is refused unread
 Respawn = Callable[[str], bool]  # make a fresh node of that name and spin it; False: cannot
 RESPAWN_NONE = 'none'           # nothing restarts a lost node (unless a hook is given in code)
@@ -150,7 +149,7 @@ class LifecycleManagerNode(Node):
         self._wanted: str | None = None
         self._wanted_now = False        # /algorithm came in the step being reacted to
         self._acked: dict[str, int] = {}
-        self._events = self.create_publisher(SimEvent, APDS_EVENTS, EVENT)
+        self._events = self.create_publisher(SimEvent, c.APDS_EVENTS, EVENT)
         # The latest checkpoints, kept here for a restarted node (a latched sample lives in its
         # writer, and the writer dies with the node).
         self._ds_checkpoint: DeliveryStatus | None = None

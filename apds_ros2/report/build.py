@@ -44,7 +44,7 @@ OPTIMUM_MODELS = ('table', 'exact', 'none')
 
 def optimal_comparison(by_algorithm: Mapping[str, Mapping[str, Any]], model: str = 'table',
                        options: Any = None) -> dict[str, Any] | None:
-    """``apds_ros2.report.optimal.compare``: the optimal schedule vs FCFS and EDF, on the
+    """``apds_ros2.analysis.optimal.compare``: the optimal schedule vs FCFS and EDF, on the
     measured service-time table (``model='table'``: instant, approximate) or on the exact
     leg-by-leg model (``'exact'``: ~1 min for Table 1); None for ``'none'`` or when a run
     did not complete (the optimum of an unfinished workload is not defined). The optimum's
@@ -55,8 +55,8 @@ def optimal_comparison(by_algorithm: Mapping[str, Mapping[str, Any]], model: str
     if model == 'none' or not by_algorithm or not all(
             r.get('complete') for r in by_algorithm.values()):
         return None
-    from apds_ros2.report import service
-    from apds_ros2.report.optimal import compare
+    from apds_ros2.analysis import service
+    from apds_ros2.analysis.optimal import compare
     if model == 'table':
         return compare(dict(by_algorithm), model=service.calibrated_model(), options=options)
     return compare(dict(by_algorithm), options=options)
@@ -195,7 +195,7 @@ def report_markdown(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
               'the packages.', '']
     lines += ['## The optimum', '']
     if optimal is None:
-        lines += ['Not computed: `apds_ros2.report.optimal.compare` is not available '
+        lines += ['Not computed: `apds_ros2.analysis.optimal.compare` is not available '
                   '(hook: `apds_ros2.report.build.optimal_comparison`).', '']
     else:
         lines += [optimal_markdown(optimal).rstrip(), '']

@@ -21,7 +21,7 @@ from rclpy.node import Node
 from apds_ros2 import constants as c
 
 if TYPE_CHECKING:
-    from apds_ros2.bringup import ApdsSystem
+    from apds_ros2.system.bringup import ApdsSystem
 
 FORMAT = 'apds-graph/1'
 

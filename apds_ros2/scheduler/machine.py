@@ -19,7 +19,8 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from apds_ros2 import constants as c
-from apds_ros2.scheduler.policies import KEYS, HeapOrder, Package
+from apds_ros2.package import Package
+from apds_ros2.scheduler.policies import KEYS, HeapOrder
 
 
 class SsMode(StrEnum):

@@ -14,13 +14,7 @@ still in the ECS queue was lost on the way, and is selected again (the DS ignore
 
 from __future__ import annotations
 
-import math
-import time
-from collections.abc import Iterable
-
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.node import Node
-from rclpy.subscription import Subscription
 from std_msgs.msg import String
 
 from apds_interfaces.msg import (
@@ -34,82 +28,21 @@ from apds_interfaces.msg import (
 )
 from apds_interfaces.srv import GetSchedulerState, SetSchedulerState
 from apds_ros2 import constants as c
+from apds_ros2.lockstep.join import JOIN_SETTLE_PARAMETER, join_when_settled
 from apds_ros2.lockstep.participant import LockstepParticipant
+from apds_ros2.messages import (
+    message_problem,
+    package_from_msg,
+    package_to_msg,
+    snapshot_from_msg,
+    snapshot_to_msg,
+)
 from apds_ros2.node_support import declare, guarded
+from apds_ros2.package import Package, package_problem
 from apds_ros2.qos import STATE, qos_for
-from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsSnapshot
-from apds_ros2.scheduler.policies import Package
+from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs
 
 CHECKPOINT = '~/checkpoint'     # SchedulerState, latched: the active SS's state, for recovery
-JOIN_SETTLE_S = 0.25           # wall s between the inputs matching their writers and joining
-JOIN_SETTLE_PARAMETER = ('join_settle', JOIN_SETTLE_S,
-                         'wall s to wait, once every input has matched its writer, before '
-                         'joining the lockstep barrier (a respawned node is given more)')
-
-
-def join_when_settled(node: Node, gate: LockstepParticipant, inputs: Iterable[Subscription],
-                      settle_s: float = JOIN_SETTLE_S) -> None:
-    """Join the lockstep barrier once every subscription in ``inputs`` has matched a writer and
-    ``settle_s`` more has passed.
-
-    A node that joins a run under way (respawned) must be heard and must hear from the next
-    tick on: the simulator opens the next step as soon as the join arrives, so the writers must
-    already know this node's readers (DDS discovery runs both ways, and the settle time covers
-    the other way), and the latched samples the node receives on subscribing must already be
-    in: what a participant receives before it joins is the past, handed straight to the
-    callbacks, while a sample arriving after the first tick would be taken for the next
-    counted message of its topic and shift that topic by one."""
-    if not gate.lockstep:
-        return
-    subs = list(inputs)
-    state: dict[str, float | None] = {'matched_at': None}
-
-    def poll() -> None:
-        now = time.monotonic()
-        if state['matched_at'] is None:
-            if any(sub.get_publisher_count() == 0 for sub in subs):
-                return
-            state['matched_at'] = now
-        if now - state['matched_at'] >= settle_s:
-            node.destroy_timer(timer)
-            gate.join()
-    timer = node.create_timer(0.05, poll)
-
-
-def package_from_msg(msg: PackageRequest) -> Package:
-    return Package(id=int(msg.id), house_number=int(msg.house_number),
-                   location_x=float(msg.location_x), location_y=float(msg.location_y),
-                   delivery_time=float(msg.delivery_time), deadline=float(msg.deadline),
-                   arrival_time=float(msg.arrival_time))
-
-
-def package_to_msg(p: Package) -> PackageRequest:
-    return PackageRequest(id=p.id, house_number=p.house_number, location_x=p.location_x,
-                          location_y=p.location_y, delivery_time=p.delivery_time,
-                          deadline=p.deadline, arrival_time=p.arrival_time)
-
-
-def snapshot_to_msg(s: SsSnapshot) -> SchedulerState:
-    return SchedulerState(pending=[package_to_msg(p) for p in s.pending],
-                          dispatched_ids=list(s.dispatched_ids), agv_available=s.agv_available)
-
-
-def snapshot_from_msg(msg: SchedulerState) -> SsSnapshot:
-    return SsSnapshot(pending=tuple(package_from_msg(p) for p in msg.pending),
-                      dispatched_ids=tuple(int(i) for i in msg.dispatched_ids),
-                      agv_available=bool(msg.agv_available))
-
-
-def valid_package(msg: PackageRequest) -> str | None:
-    """Why a queued package cannot be scheduled, or None."""
-    values = (msg.location_x, msg.location_y, msg.delivery_time, msg.deadline)
-    if msg.id == PackageRequest.ID_UNASSIGNED:
-        return 'id is unassigned'
-    if not all(math.isfinite(v) for v in values):
-        return 'non-finite location, delivery_time or deadline'
-    if msg.delivery_time < 0:
-        return 'negative delivery_time'
-    return None
 
 
 class SchedulerNode(LifecycleNode):
@@ -229,7 +162,7 @@ class SchedulerNode(LifecycleNode):
             return response
         try:
             snap = snapshot_from_msg(request.state)
-            bad = [p.id for p in snap.pending if valid_package(package_to_msg(p)) is not None]
+            bad = [p.id for p in snap.pending if package_problem(p) is not None]
             if bad:
                 raise ValueError(f'waiting package(s) {bad[:5]} cannot be scheduled')
             both = {p.id for p in snap.pending} & set(snap.dispatched_ids)
@@ -251,7 +184,7 @@ class SchedulerNode(LifecycleNode):
             return
         queue = []
         for p in msg.packages:
-            reason = valid_package(p)
+            reason = message_problem(p)
             if reason is None:
                 queue.append(package_from_msg(p))
             elif p.id not in self._bad_ids:
@@ -333,7 +266,7 @@ class SchedulerNode(LifecycleNode):
             return None
         dispatched = self._machine.dispatched
         for p in sorted(self._last_queue, key=lambda p: p.id):
-            if p.id in dispatched and valid_package(p) is None:
+            if p.id in dispatched and message_problem(p) is None:
                 sent = self._sent_at.get(p.id, self._active_since)
                 if t - sent >= self._resend_after - 1e-9:
                     return p

@@ -9,23 +9,9 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 
 from apds_ros2 import constants as c
-
-
-@dataclass(frozen=True)
-class Package:
-    """A waiting package as the SS sees it (units as apds_interfaces/PackageRequest)."""
-
-    id: int
-    house_number: int
-    location_x: float
-    location_y: float
-    delivery_time: float
-    deadline: float
-    arrival_time: float
-
+from apds_ros2.package import Package
 
 Key = Callable[[Package], tuple]
 

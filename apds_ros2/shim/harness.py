@@ -138,7 +138,7 @@ def sim_endpoint(*, scenario: str = '', domain_id: int | None = None,
             rclpy.shutdown(context=ctx)
 
 
-# --- a flood of malformed requests (./apds flood, test/test_fuzz_http.py) -----------------------
+# --- a flood of malformed requests (./apds flood, test/shim/test_fuzz_http.py) ---------------
 def _exchange(host: str, port: int, data: bytes, timeout: float = 15.0) -> bytes:
     """Send ``data`` on a new connection, half-close, and read the reply to its end."""
     with socket.create_connection((host, port), timeout=timeout) as s:

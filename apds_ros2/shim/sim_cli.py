@@ -101,9 +101,9 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from apds_ros2.bringup import config_dir
     from apds_ros2.ecs.node import EcsSimNode
     from apds_ros2.shim.server import ShimServerNode
+    from apds_ros2.system.bringup import config_dir
 
     with tempfile.TemporaryDirectory(prefix='apds-sim-') as tmp:
         try:

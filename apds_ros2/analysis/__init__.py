@@ -1,0 +1,1 @@
+"""Scheduling analysis: the service-time model, the optimal schedule, experiments."""

@@ -1,0 +1,310 @@
+"""Why two thresholds? The AGV driven alone on the course track with several (eps1, eps2).
+
+The AGV machine (apds_ros2/agv/machine.py) leaves straight for left/right when |e| > eps2 and
+goes back to straight only when |e| < eps1. With eps1 < eps2 that is hysteresis: between the
+two thresholds the machine keeps its mode. With eps1 = eps2 there is no band: the first tick
+a turn brings |e| back under the threshold the machine goes straight, |e| grows past it again
+a tick or two later, and it turns again, so it chatters between straight and a turn; and
+since every entry into left/right restarts the turn speed 30/(1+e^-(t-5)) from 0.2 ft/s, the
+chattering AGV crawls.
+
+``drive`` closes the AGV's loop with the ECS world alone, with the same one-step link as the
+composition (the AGV reacts at step k to the pose at t_k; its velocity moves the world from
+step k+1): a start at t = 0 and nothing else, so it goes round counter-clockwise for
+``duration`` s. It counts the mode switches among straight/left/right, the largest |e|, and
+the lap times (from the arc length the AGV progresses along the centreline). ``table1``
+measures the same on the whole composition's Table 1 run (modes read back from the trace).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import random
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from apds_ros2 import constants as c
+from apds_ros2.agv import machine as agv
+from apds_ros2.ecs.world import World, rounded
+from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.track.geometry import Track, default_track
+
+STEP = c.CONTROL_PERIOD_S
+DRIVING = ('straight', 'left', 'right')
+DEFAULT_PAIRS = ((7.0, 10.0), (10.0, 10.0), (7.0, 7.0))
+DEFAULT_NOISE = (0.0, 0.5, 1.0)
+CHATTER_TICKS = 2     # a mode held this many ticks or fewer (0.2 s) counts as chatter
+
+
+def drive(eps1: float, eps2: float, duration: float = 600.0, turn_clock: str = 'state',
+          track: Track | None = None, noise: float = 0.0, seed: int = 0) -> dict[str, Any]:
+    """The AGV alone for ``duration`` s with thresholds (eps1, eps2); its measurements.
+    ``noise``: the standard deviation (ft) of Gaussian noise added to the e the AGV reads
+    (seeded by ``seed``; the world's own e, and so max |e|, stay exact)."""
+    track = track or default_track()
+    rng = random.Random(seed)
+    params = agv.AgvParams(epsilon_1=eps1, epsilon_2=eps2, turn_clock=turn_clock)
+    world = World(track)
+    state, velocity = agv.initial_state(), None
+    modes: list[str] = []
+    steps = round(duration / STEP)
+    for k in range(steps + 1):
+        t = k * STEP
+        if velocity is not None:
+            world.set_velocity(velocity.x_velocity, velocity.y_velocity,
+                               velocity.angular_velocity)
+        if k > 0:
+            world.advance(STEP, now=t)
+        if k == steps:
+            break
+        state, velocity = agv.react(state, agv.AgvInputs(
+            t=t, x=world.x, y=world.y, theta=world.theta,
+            e=world.e + (rng.gauss(0.0, noise) if noise > 0 else 0.0), start=k == 0), params)
+        modes.append(state.mode.value)
+    return {**measure(world, modes, eps1, eps2, duration, turn_clock), 'noise': noise,
+            'seed': seed}
+
+
+def switches(modes: Sequence[str]) -> int:
+    """Transitions between two different driving modes (straight, left, right)."""
+    driving = [m for m in modes if m in DRIVING]
+    return sum(a != b for a, b in itertools.pairwise(driving))
+
+
+def dwells(modes: Sequence[str]) -> list[tuple[str, int]]:
+    """(mode, ticks held) for each stretch of one mode."""
+    return [(m, len(list(g))) for m, g in itertools.groupby(modes)]
+
+
+def chatter(modes: Sequence[str]) -> int:
+    """Stretches of a driving mode held ``CHATTER_TICKS`` ticks or less between two other
+    driving modes (a stop or a turn-around on either side is the DS's doing, not chatter)."""
+    runs = dwells(modes)
+    return sum(m in DRIVING and ticks <= CHATTER_TICKS and a in DRIVING and b in DRIVING
+               for (a, _), (m, ticks), (b, _) in zip(runs, runs[1:], runs[2:], strict=False))
+
+
+def progress(world_trace: Sequence[Sequence[float]], track: Track) -> list[tuple[float, float]]:
+    """(t, arc length travelled counter-clockwise so far) per trace row."""
+    out, hint, total, last = [], None, 0.0, None
+    half = track.length / 2
+    for t, x, y, *_ in world_trace:
+        p = track.project(x, y, hint)
+        hint = p.segment
+        if last is not None:
+            d = (p.s - last) % track.length
+            total += d - track.length if d > half else d
+        last = p.s
+        out.append((t, total))
+    return out
+
+
+def lap_times(world_trace: Sequence[Sequence[float]], track: Track) -> list[float]:
+    """Seconds each completed lap took (first crossing of k track lengths)."""
+    marks, k = [0.0], 1
+    for t, s in progress(world_trace, track):
+        while s >= k * track.length:
+            marks.append(t)
+            k += 1
+    return [b - a for a, b in itertools.pairwise(marks)]
+
+
+def measure(world: World, modes: Sequence[str], eps1: float, eps2: float, duration: float,
+            turn_clock: str) -> dict[str, Any]:
+    laps = lap_times(world.trace, world.track)
+    travelled = progress(world.trace, world.track)[-1][1]
+    driving = [m for m in modes if m in DRIVING]
+    n = switches(modes)
+    return {
+        'eps1': eps1, 'eps2': eps2, 'turn_clock': turn_clock, 'duration': duration,
+        'switches': n, 'switches_per_minute': round(n / (duration / 60.0), 2),
+        'chatter': chatter(modes),
+        'turn_entries': sum(b != a and b != 'straight'
+                            for a, b in itertools.pairwise(driving)),
+        'time_share': {m: round(driving.count(m) / max(1, len(driving)), 4) for m in DRIVING},
+        'max_abs_e': round(world.max_abs_e, 3),
+        'time_beyond_half_width': round(world.time_beyond_half_width, 2),
+        'laps': len(laps), 'lap_times': [round(x, 1) for x in laps],
+        'mean_lap_time': round(sum(laps) / len(laps), 1) if laps else None,
+        'distance': round(travelled, 1), 'track_length': round(world.track.length, 2),
+        'mean_speed': round(travelled / duration, 2),
+    }
+
+
+def modes_from_trace(trace: Sequence[Sequence[float]], params: agv.AgvParams) -> list[str]:
+    """The AGV's mode during each step, read back from the world's pose trace: the pose
+    change over step k is the refinement output at k-1, which names its mode (theta' =
+    +-turn_rate: right/left, +-turn_around_rate: turn_around, none and no move: stop)."""
+    modes = []
+    for a, b in itertools.pairwise(trace):
+        dt = b[0] - a[0]
+        rate = (b[3] - a[3]) / dt
+        moved = math.hypot(b[1] - a[1], b[2] - a[2]) > 1e-9
+        if abs(rate - params.turn_rate) < 1e-6:
+            modes.append('right')
+        elif abs(rate + params.turn_rate) < 1e-6:
+            modes.append('left')
+        elif abs(abs(rate) - params.turn_around_rate) < 1e-6:
+            modes.append('turn_around')
+        else:
+            modes.append('straight' if moved else 'stop')
+    return modes
+
+
+def table1(eps1: float, eps2: float, algorithm: str = c.FCFS,
+           turn_clock: str = 'state') -> dict[str, Any]:
+    """Table 1 through the whole composition with thresholds (eps1, eps2)."""
+    params = agv.AgvParams(epsilon_1=eps1, epsilon_2=eps2, turn_clock=turn_clock)
+    r = run_offline(OfflineOptions(algorithm=algorithm, agv=params))
+    modes = modes_from_trace(r['trace'], params)
+    n = switches(modes)
+    return {'eps1': eps1, 'eps2': eps2, 'algorithm': algorithm, 'complete': r['complete'],
+            'sim_time': round(r['time'], 1), 'switches': n,
+            'chatter': chatter(modes),
+            'switches_per_minute': round(n / (r['time'] / 60.0), 2),
+            'max_abs_e': round(r['displacement']['max_abs'], 3),
+            'makespan': None if r['makespan'] is None else round(r['makespan'], 1),
+            'max_lateness': None if r['max_lateness'] is None else round(r['max_lateness'], 1)}
+
+
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split('/'))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f'{text!r}: write a pair as EPS1/EPS2') from exc
+    if not 0 < a <= b:
+        raise argparse.ArgumentTypeError(f'{text!r}: need 0 < eps1 <= eps2')
+    return a, b
+
+
+def _pairs(text: str) -> list[tuple[float, float]]:
+    return [_pair(p) for p in text.split(',') if p.strip()]
+
+
+def _levels(text: str) -> list[float]:
+    try:
+        levels = [float(x) for x in text.split(',') if x.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f'{text!r}: comma-separated feet') from exc
+    if not levels or any(x < 0 for x in levels):
+        raise argparse.ArgumentTypeError(f'{text!r}: need noise levels >= 0')
+    return levels
+
+
+def per_lap(r: dict[str, Any]) -> float | None:
+    """Switches per lap (per track length travelled)."""
+    if not r['distance']:
+        return None
+    return r['switches'] / (r['distance'] / r['track_length'])
+
+
+COLUMNS = ('noise ft', 'eps1/eps2 ft', 'switches', 'per min', 'per lap', 'chatter',
+           'max |e| ft', 'laps', 'mean lap s', 'mean speed')
+
+
+def _cells(r: dict[str, Any]) -> list[str]:
+    lap = '-' if r['mean_lap_time'] is None else f"{r['mean_lap_time']:.1f}"
+    pl = per_lap(r)
+    return [f"{r['noise']:g}", f"{r['eps1']:g}/{r['eps2']:g}", str(r['switches']),
+            f"{r['switches_per_minute']:.1f}", '-' if pl is None else f'{pl:.1f}',
+            str(r['chatter']), f"{r['max_abs_e']:.2f}", str(r['laps']), lap,
+            f"{r['mean_speed']:.2f}"]
+
+
+def text_table(rows: Sequence[dict[str, Any]], extra: Sequence[dict[str, Any]]) -> str:
+    widths = [max(len(h), *(len(_cells(r)[i]) for r in rows)) for i, h in enumerate(COLUMNS)]
+    lines = ['  '.join(h.rjust(w) for h, w in zip(COLUMNS, widths, strict=True))]
+    lines.append('-' * len(lines[0]))
+    for r in rows:
+        lines.append('  '.join(x.rjust(w) for x, w in zip(_cells(r), widths, strict=True)))
+    if extra:
+        lines += ['', 'Table 1 through the whole composition (no noise):',
+                  f"{'eps1/eps2 ft':>12}  {'alg':>4}  {'switches/min':>12}  {'chatter':>7}  "
+                  f"{'max |e| ft':>10}  {'makespan s':>10}  {'max lateness s':>14}"]
+        for r in extra:
+            ms = '-' if r['makespan'] is None else f"{r['makespan']:.1f}"
+            ml = '-' if r['max_lateness'] is None else f"{r['max_lateness']:.1f}"
+            lines.append(f"{r['eps1']:g}/{r['eps2']:g}".rjust(12) + f"  {r['algorithm']:>4}  "
+                         f"{r['switches_per_minute']:>12.1f}  {r['chatter']:>7d}  "
+                         f"{r['max_abs_e']:>10.2f}  {ms:>10}  {ml:>14}")
+    return '\n'.join(lines) + '\n'
+
+
+def markdown(rows: Sequence[dict[str, Any]], extra: Sequence[dict[str, Any]],
+             command: str) -> str:
+    r0 = rows[0]
+    lines = ['# eps1 and eps2: the AGV with and without hysteresis', '',
+             f'Produced by `{command}`.', '',
+             f'The AGV alone on the course track for {r0["duration"]:g} s (turn clock: '
+             f'{r0["turn_clock"]}), reading e with Gaussian noise of the given standard '
+             f'deviation (seed {r0["seed"]}). "chatter": stretches of one mode held '
+             f'{CHATTER_TICKS} ticks ({CHATTER_TICKS * STEP:g} s) or less between two other '
+             "driving modes. \"per lap\": switches per track length travelled. max |e| is the "
+             "world's true displacement.", '',
+             '| ' + ' | '.join(h.replace('|e|', 'abs e') for h in COLUMNS)
+             + ' | time straight / left / right |',
+             '|' + '---|' * (len(COLUMNS) + 1)]
+    for r in rows:
+        share = ' / '.join(f"{100 * r['time_share'][m]:.0f} %" for m in DRIVING)
+        lines.append('| ' + ' | '.join(_cells(r)) + f' | {share} |')
+    if extra:
+        lines += ['', 'Table 1 (FCFS) through the whole composition, no noise (modes read '
+                      'back from the trace):', '',
+                  '| eps1/eps2 ft | algorithm | complete | switches per minute | chatter | '
+                  'max abs e (ft) | makespan (s) | max lateness (s) |',
+                  '|---|---|---|---|---|---|---|---|']
+        for r in extra:
+            lines.append(f"| {r['eps1']:g}/{r['eps2']:g} | {r['algorithm']} | "
+                         f"{r['complete']} | {r['switches_per_minute']:.1f} | {r['chatter']} | "
+                         f"{r['max_abs_e']:.2f} | {r['makespan']} | {r['max_lateness']} |")
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int:
+    p = argparse.ArgumentParser(prog=prog, description=(
+        'The report question "what is the purpose of having both thresholds eps1 and eps2?" '
+        'measured: drive the AGV alone on the course track for --duration seconds with each '
+        'threshold pair (the spec\'s 7/10 ft and eps1 = eps2) and each sensor-noise level, '
+        'and count the switches between straight/left/right, the chatter (a mode held 0.2 s '
+        'or less), the largest |e| and the lap time; with --table1 also run Table 1 through '
+        'the whole composition with each pair. Prints a table; writes epsilon.json and '
+        'epsilon.md to --out.'))
+    p.add_argument('--pairs', type=_pairs, default=list(DEFAULT_PAIRS),
+                   help='comma-separated EPS1/EPS2 pairs in ft (default 7/10,10/10,7/7)')
+    p.add_argument('--noise', type=_levels, default=list(DEFAULT_NOISE),
+                   help='comma-separated standard deviations (ft) of the noise on the e the '
+                        'AGV reads (default 0,0.5,1)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the noise (default 0)')
+    p.add_argument('--duration', type=float, default=600.0,
+                   help='seconds of driving (default 600)')
+    p.add_argument('--turn-clock', choices=agv.TURN_CLOCKS, default='state',
+                   help="t of the turn speed 30/(1+e^-(t-5)): since entering the turn "
+                        "('state', default) or since the start ('run')")
+    p.add_argument('--table1', action='store_true',
+                   help='also run Table 1 (FCFS) through the composition with each pair')
+    p.add_argument('--out', default='out/epsilon', help='output folder (default out/epsilon)')
+    args = p.parse_args(argv)
+    if args.duration <= 0:
+        p.error('--duration must be > 0')
+    rows = [drive(a, b, args.duration, args.turn_clock, noise=sigma, seed=args.seed)
+            for sigma in args.noise for a, b in args.pairs]
+    extra = [table1(a, b, turn_clock=args.turn_clock) for a, b in args.pairs] \
+        if args.table1 else []
+    command = ' '.join([prog, *(argv or [])])
+    print(text_table(rows, extra), end='')
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {'command': command, 'drive': rows, 'table1': extra}
+    (out / 'epsilon.json').write_text(json.dumps(rounded(doc), indent=1) + '\n')
+    (out / 'epsilon.md').write_text(markdown(rows, extra, command))
+    print(f'wrote {out / "epsilon.json"} and {out / "epsilon.md"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

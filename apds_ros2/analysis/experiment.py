@@ -1,0 +1,336 @@
+"""FCFS vs EDF vs the optimum over many seeded random workloads (``./apds experiment``).
+
+Workload i of seed S has seed S*10000 + i: ``--packages`` packages arriving at integer times
+uniform in [0, --window] s, houses uniform, delivery times uniform 1..6 s, deadline = arrival
++ a slack uniform in [--slack-min, --slack-max] s. With the defaults (window 150 s, slack
+100..700 s, against legs of 60 to 150 s) packages queue up while the AGV is out and their
+deadline order is nearly independent of their arrival order, so FCFS and EDF pick different
+orders on most workloads, and many packages are late, so max lateness has something to say.
+
+Per workload: FCFS and EDF simulated by run_offline; the optimum by branch and bound
+(apds_ros2/analysis/optimal.py) on the service model, started from the two simulated orders,
+and replayed through the composition with a fixed-order SS (its simulated numbers are the
+ones reported). With the exact model (--model pose, default) the prediction of every
+replayed order equals the simulation, which the summary checks; with --model table also the
+table model's optimum is known to be only as good as the table (it can lose to EDF in the
+simulator). With the pose model the table model's own optimum is also scored exactly
+(TABLE_OPT), to show what the simpler model would have chosen.
+
+Writes experiment.json, summary.md and experiment.png to --out. Deterministic for a seed:
+nothing time-dependent goes into the files, and the workloads are independent of --jobs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import random
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apds_ros2 import constants as c
+from apds_ros2.analysis import optimal as op
+from apds_ros2.analysis import service as sv
+from apds_ros2.ecs.world import rounded
+from apds_ros2.system.offline import OfflineOptions, run_offline
+
+POLICIES = (c.FCFS, c.EDF, op.OPTIMAL)
+TABLE_OPT = 'TABLE_OPT'
+METRICS = ('max_lateness', 'makespan')
+EPS = 1e-6
+
+
+@dataclass(frozen=True)
+class Settings:
+    workloads: int = 40
+    packages: int = 8
+    seed: int = 1
+    window: int = 150
+    slack_min: int = 100
+    slack_max: int = 700
+    model: str = 'pose'
+
+
+def workload_seed(settings: Settings, index: int) -> int:
+    return settings.seed * 10_000 + index
+
+
+def workload(settings: Settings, index: int) -> dict[str, Any]:
+    """Workload ``index`` as a scenario mapping (requests in arrival order)."""
+    seed = workload_seed(settings, index)
+    rng = random.Random(seed)
+    requests = []
+    for _ in range(settings.packages):
+        at = rng.randint(0, settings.window)
+        requests.append({'at': at, 'house': rng.choice((1, 2, 3)),
+                         'delivery_time': rng.randint(1, 6),
+                         'deadline': at + rng.randint(settings.slack_min, settings.slack_max)})
+    requests.sort(key=lambda r: r['at'])
+    return {'name': f'workload-{seed}', 'algorithm': c.FCFS,
+            'end': {'all_delivered': True, 'max_time': 50_000}, 'requests': requests}
+
+
+_MODELS: dict[str, Any] = {}
+
+
+def _model(name: str) -> sv.ServiceModel:
+    """One model per process: the pose model's legs are shared by every workload it runs."""
+    if name not in _MODELS:
+        _MODELS[name] = sv.PoseModel() if name == 'pose' else sv.calibrated_model()
+    return _MODELS[name]
+
+
+def _lex(block: dict[str, Any]) -> tuple[float, float]:
+    return (block['max_lateness'], block['makespan'])
+
+
+def run_workload(job: tuple[Settings, int]) -> dict[str, Any]:
+    """Everything the experiment records about one workload."""
+    settings, index = job
+    scenario = workload(settings, index)
+    by_alg = {alg: run_offline(OfflineOptions(scenario=scenario, algorithm=alg))
+              for alg in (c.FCFS, c.EDF)}
+    for alg, r in by_alg.items():
+        if not r['complete']:
+            raise RuntimeError(f'workload {index}: the {alg} run did not complete: {r["end"]}')
+    model = _model(settings.model)
+    cmp = op.compare(by_alg, model, replay=True)
+    jobs = sv.jobs_from_results(by_alg[c.FCFS])
+    policies: dict[str, Any] = {}
+    for name in POLICIES:
+        block = cmp[name]
+        sim_rows = [r for r in block['packages'] if r['drop_simulated'] is not None]
+        policies[name] = {
+            'order': block['order'],
+            'max_lateness': block['simulated']['max_lateness'],
+            'makespan': block['simulated']['makespan'],
+            'predicted': block['predicted'],
+            'max_abs_residual': max(abs(r['drop_predicted'] - r['drop_simulated'])
+                                    for r in sim_rows),
+        }
+    search = {k: v for k, v in cmp[op.OPTIMAL]['search'].items() if k != 'seconds'}
+    policies[op.OPTIMAL]['search'] = search
+    dispatched = {alg: list(op.dispatch(model, jobs, alg)) for alg in (c.FCFS, c.EDF)}
+    if settings.model == 'pose':
+        table = sv.calibrated_model()
+        chosen = op.branch_and_bound(table, jobs)
+        exact = op.evaluate(model, jobs, chosen.order)
+        policies[TABLE_OPT] = {'order': list(chosen.order), 'max_lateness': exact.max_lateness,
+                               'makespan': exact.makespan,
+                               'predicted': {'max_lateness': chosen.max_lateness,
+                                             'makespan': chosen.makespan},
+                               'scored_by': 'pose model'}
+    best = _lex(policies[op.OPTIMAL])
+    record = {
+        'index': index, 'seed': workload_seed(settings, index),
+        'packages': [{'id': j.id, 'house': j.house, 'arrival': j.release,
+                      'delivery_time': j.delivery_time, 'deadline': j.deadline} for j in jobs],
+        'differ': policies[c.FCFS]['order'] != policies[c.EDF]['order'],
+        'policies': policies,
+        'gap': {name: {m: policies[name][m] - policies[op.OPTIMAL][m] for m in METRICS}
+                for name in policies if name != op.OPTIMAL},
+        'is_optimal': {name: not op.better(best, _lex(policies[name]))
+                       for name in policies if name != op.OPTIMAL},
+        'model_dispatch_matches': {alg: dispatched[alg] == policies[alg]['order']
+                                   for alg in dispatched},
+    }
+    return rounded(record)
+
+
+def run(settings: Settings, jobs: int = 1, progress: bool = False) -> dict[str, Any]:
+    """The whole experiment as the JSON document."""
+    work = [(settings, i) for i in range(settings.workloads)]
+    records: list[dict[str, Any]] = []
+
+    def show(r: dict[str, Any]) -> None:
+        if progress:
+            p = r['policies']
+            print(f"[{r['index'] + 1:3d}/{settings.workloads}] seed {r['seed']}: Lmax FCFS "
+                  f"{p['FCFS']['max_lateness']:7.1f} EDF {p['EDF']['max_lateness']:7.1f} OPT "
+                  f"{p['OPTIMAL']['max_lateness']:7.1f} | makespan FCFS "
+                  f"{p['FCFS']['makespan']:6.1f} EDF {p['EDF']['makespan']:6.1f} OPT "
+                  f"{p['OPTIMAL']['makespan']:6.1f}{'' if r['differ'] else '  (FCFS = EDF)'}",
+                  flush=True)
+
+    if jobs > 1 and len(work) > 1:
+        with multiprocessing.get_context('fork').Pool(min(jobs, len(work))) as pool:
+            for r in pool.imap(run_workload, work, chunksize=1):
+                records.append(r)
+                show(r)
+    else:
+        for w in work:
+            records.append(run_workload(w))
+            show(records[-1])
+    return {'settings': asdict(settings), 'workloads': records}
+
+
+# --- summary --------------------------------------------------------------------------------
+def describe(values: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    return {'mean': float(a.mean()), 'median': float(np.median(a)),
+            'p90': float(np.percentile(a, 90)), 'max': float(a.max()), 'min': float(a.min())}
+
+
+def summarize(doc: dict[str, Any]) -> dict[str, Any]:
+    recs = doc['workloads']
+    names = [n for n in (*POLICIES, TABLE_OPT) if n in recs[0]['policies']]
+    n = len(recs)
+    stats = {name: {m: describe([r['policies'][name][m] for r in recs]) for m in METRICS}
+             for name in names}
+    others = [x for x in names if x != op.OPTIMAL]
+    optimal = {name: {'lexicographic': sum(r['is_optimal'][name] for r in recs),
+                      'max_lateness': sum(abs(r['gap'][name]['max_lateness']) <= EPS
+                                          for r in recs)} for name in others}
+    gaps = {name: {m: describe([r['gap'][name][m] for r in recs]) for m in METRICS}
+            for name in others}
+    differ = [r for r in recs if r['differ']]
+
+    def head_to_head(metric: str) -> dict[str, int]:
+        d = [r['policies'][c.EDF][metric] - r['policies'][c.FCFS][metric] for r in differ]
+        return {'EDF_better': sum(x < -EPS for x in d), 'FCFS_better': sum(x > EPS for x in d),
+                'equal': sum(abs(x) <= EPS for x in d)}
+
+    residual = max(r['policies'][p]['max_abs_residual'] for r in recs for p in POLICIES)
+    matches = {alg: sum(r['model_dispatch_matches'][alg] for r in recs)
+               for alg in (c.FCFS, c.EDF)}
+    nodes = [r['policies'][op.OPTIMAL]['search']['nodes'] for r in recs]
+    return {'workloads': n, 'differ': len(differ), 'stats': stats, 'optimal': optimal,
+            'gaps': gaps, 'fcfs_vs_edf': {m: head_to_head(m) for m in METRICS},
+            'max_abs_residual': residual, 'model_dispatch_matches': matches,
+            'search_nodes': describe(nodes)}
+
+
+def summary_markdown(doc: dict[str, Any], summary: dict[str, Any], command: str) -> str:
+    s, st = summary, doc['settings']
+    n = s['workloads']
+    lines = [
+        '# FCFS vs EDF vs the optimum', '',
+        f'Produced by `{command}`.', '',
+        f"{n} workloads of {st['packages']} packages (seed {st['seed']}: workload i has seed "
+        f"{st['seed']}*10000+i); arrivals uniform in [0, {st['window']}] s, houses uniform, "
+        f"delivery times 1..6 s, deadline = arrival + uniform [{st['slack_min']}, "
+        f"{st['slack_max']}] s. FCFS and EDF simulated (run_offline); OPTIMAL = branch and "
+        f"bound on the {st['model']} model, replayed in the composition (its simulated "
+        'numbers are used). Times in s.', '',
+        f"**FCFS and EDF chose different orders on {s['differ']} of {n} workloads.**", '',
+        '| policy | metric | mean | median | p90 | max |', '|---|---|---|---|---|---|']
+    for name, by_metric in s['stats'].items():
+        for m, d in by_metric.items():
+            lines.append(f"| {name} | {m} | {d['mean']:.1f} | {d['median']:.1f} | "
+                         f"{d['p90']:.1f} | {d['max']:.1f} |")
+    lines += ['', '| policy | optimal (max lateness, then makespan) | optimal max lateness | '
+                  'mean gap max lateness | max gap max lateness | mean gap makespan | '
+                  'max gap makespan |', '|---|---|---|---|---|---|---|']
+    for name, o in s['optimal'].items():
+        g = s['gaps'][name]
+        lines.append(f"| {name} | {o['lexicographic']}/{n} | {o['max_lateness']}/{n} | "
+                     f"{g['max_lateness']['mean']:+.1f} | {g['max_lateness']['max']:+.1f} | "
+                     f"{g['makespan']['mean']:+.1f} | {g['makespan']['max']:+.1f} |")
+    lines += ['', 'Gap = policy minus OPTIMAL (simulated). On the workloads where FCFS and EDF '
+                  f"differ ({s['differ']}):", '']
+    for m, h in s['fcfs_vs_edf'].items():
+        lines.append(f"- {m}: EDF better on {h['EDF_better']}, FCFS better on "
+                     f"{h['FCFS_better']}, equal on {h['equal']}")
+    lines += ['', 'Model check: the largest |predicted - simulated| drop-off over every '
+                  f"package of FCFS, EDF and OPTIMAL in every workload: "
+                  f"{s['max_abs_residual']:.1f} s; the model's own FCFS and EDF dispatch "
+                  f"reproduced the simulated order on {s['model_dispatch_matches']['FCFS']}/{n} "
+                  f"and {s['model_dispatch_matches']['EDF']}/{n} workloads.",
+              f"Branch and bound: {s['search_nodes']['mean']:.0f} partial sequences expanded "
+              f"on average, {s['search_nodes']['max']:.0f} at most.", '']
+    if TABLE_OPT in s['optimal']:
+        lines += [f'{TABLE_OPT}: the order the table model thinks optimal, scored exactly '
+                  '(pose model), to show what the simpler model would have chosen.', '']
+    return '\n'.join(lines)
+
+
+def plot(doc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    recs = doc['workloads']
+    names = [n for n in (*POLICIES, TABLE_OPT) if n in recs[0]['policies']]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    for ax, m in zip(axes[0], METRICS, strict=True):
+        ax.boxplot([[r['policies'][n][m] for r in recs] for n in names], showmeans=True)
+        ax.set_xticks(range(1, len(names) + 1), names)
+        ax.set_title(f'{m.replace("_", " ")} (s), {len(recs)} workloads (triangle: mean)')
+        ax.grid(axis='y', alpha=0.3)
+    for ax, m in zip(axes[1], METRICS, strict=True):
+        for n in names:
+            if n == op.OPTIMAL:
+                continue
+            gaps = sorted(r['gap'][n][m] for r in recs)
+            ax.step(gaps, np.arange(1, len(gaps) + 1) / len(gaps), where='post', label=n)
+        ax.set_xlabel(f'{m.replace("_", " ")}: policy - OPTIMAL (s)')
+        ax.set_ylabel('fraction of workloads')
+        ax.set_title(f'CDF of the gap in {m.replace("_", " ")}')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write(out: Path, doc: dict[str, Any], command: str, plots: bool = True) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(doc)
+    (out / 'experiment.json').write_text(json.dumps(
+        rounded({**doc, 'summary': summary}), indent=1, sort_keys=True) + '\n')
+    (out / 'summary.md').write_text(summary_markdown(doc, summary, command))
+    if plots:
+        plot(doc, out / 'experiment.png')
+    return summary
+
+
+def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> int:
+    p = argparse.ArgumentParser(prog=prog, description=(
+        'Compare FCFS, EDF and the offline optimum over seeded random workloads: FCFS and '
+        'EDF simulated with run_offline, the optimum by branch and bound on the service '
+        'model and replayed in the composition. Writes experiment.json, summary.md and '
+        'experiment.png (docs/scheduling.md).'))
+    p.add_argument('--workloads', type=int, default=40, help='workloads (default 40)')
+    p.add_argument('--packages', type=int, default=8, help='packages per workload (default 8)')
+    p.add_argument('--seed', type=int, default=1, help='experiment seed (default 1)')
+    p.add_argument('--window', type=int, default=150,
+                   help='arrivals uniform in [0, WINDOW] s (default 150)')
+    p.add_argument('--slack-min', type=int, default=100,
+                   help='least deadline - arrival, s (default 100)')
+    p.add_argument('--slack-max', type=int, default=700,
+                   help='largest deadline - arrival, s (default 700)')
+    p.add_argument('--model', choices=('pose', 'table'), default='pose',
+                   help="service model of the optimum: 'pose' (exact: legs run through the "
+                        "machines, default) or 'table' (per-house constants, fast, approximate)")
+    p.add_argument('--out', default='out/experiment',
+                   help='output folder (default out/experiment)')
+    p.add_argument('--jobs', type=int, default=2, help='processes (default 2)')
+    p.add_argument('--no-plots', action='store_true', help='skip experiment.png')
+    args = p.parse_args(argv)
+    if args.workloads < 1 or args.packages < 1:
+        p.error('--workloads and --packages must be >= 1')
+    if not 0 <= args.slack_min <= args.slack_max or args.window < 0:
+        p.error('need 0 <= --slack-min <= --slack-max and --window >= 0')
+    settings = Settings(workloads=args.workloads, packages=args.packages, seed=args.seed,
+                        window=args.window, slack_min=args.slack_min,
+                        slack_max=args.slack_max, model=args.model)
+    command = ' '.join([prog, *(argv or [])])
+    started = time.monotonic()
+    doc = run(settings, jobs=args.jobs, progress=True)
+    summary = write(Path(args.out), doc, command, plots=not args.no_plots)
+    print()
+    print((Path(args.out) / 'summary.md').read_text())
+    print(f'wrote {args.out}/experiment.json, summary.md'
+          + ('' if args.no_plots else ', experiment.png')
+          + f' in {time.monotonic() - started:.0f} s wall')
+    return 0 if summary['workloads'] == len(doc['workloads']) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,773 @@
+"""The service-time model of the APDS, measured in the simulator (docs/scheduling.md).
+
+A schedule is a sequence of legs. Leg i picks package i up at the station, drives to its
+house, stands there ``delivery_time`` seconds, reports the drop-off and drives back; the
+next leg starts when the delivery service (DS) says the AGV is available again. In ticks of
+``STEP`` = 0.1 s, with the one-step links of the composition (apds_ros2/system/offline.py):
+
+    sigma_i  = max(j_{i-1} + 1, r_i)       the SS selects: it hears *available* (said by the
+                                           DS at tick j_{i-1}; j_0 = 0) one tick later, or
+                                           the package arrives (tick r_i) while it waits
+    pickup_i = sigma_i + 1                 the DS hears the selection and sends /pickup, which
+                                           the ECS applies at the next step
+    stand_i  = pickup_i + out_i            standing still at the house (velocity zero)
+    drop_i   = stand_i + delivery_time_i   the ECS records the drop-off
+    j_i      = drop_i + back_i             the DS is back within 45 ft of the station
+
+so a waiting package is picked up ``LAG_AVAILABLE`` = 0.2 s after the DS said *available*,
+and one that arrives while the AGV waits ``LAG_ARRIVAL`` = 0.1 s after its arrival.
+
+Two models give ``out`` and ``back``:
+
+``TableModel``: constants per (where the AGV starts from, house). The AGV waits at the
+station facing the way it came back (``side``: the return direction, or ``START`` for the
+initial pose); the DS leaves the shorter way round (turning around first if it faces the
+other way) and comes back the shorter way from where it stopped. So ``out`` is keyed by
+(side, house) and ``back`` by (direction of arrival at the house, house); the directions are
+those the DS took in the calibration runs. The constants are means over calibration legs
+(``calibrate``); a leg's real duration scatters around them by several seconds, because the
+bang-bang AGV's number of entries into left/right (each restarts the turn speed
+30/(1+e^-(t-5)) from 0.2 ft/s) depends on the exact pose it departs from.
+
+``PoseModel``: exact. Each leg is run through the real machines (World, AGV, DS, SS) from the
+state the previous leg left, a copy of the whole composition, and memoised by the sequence of
+houses (a leg does not depend on the package's deadline, and on its delivery time only by a
+shift; idle time at the station changes nothing). It reproduces the simulator's drop-offs to
+the tick (``verify``) at the cost of ~0.3 s per new leg.
+
+``Composition`` is run_offline's loop as a resumable object, with a pluggable scheduling
+service (``FixedOrderScheduler`` replays a given order) and records of what the machines said.
+Run ``python -m apds_ros2.analysis.service --help`` for the calibration and the verification.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import multiprocessing
+import random
+import statistics
+import sys
+from collections.abc import Callable, Hashable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from apds_ros2 import constants as c
+from apds_ros2.agv import machine as agv
+from apds_ros2.delivery import machine as ds
+from apds_ros2.ecs.scenario import (
+    DEFAULT_SCENARIO,
+    Scenario,
+    ScenarioRunner,
+    check_against_track,
+    load_scenario,
+    parse_scenario,
+)
+from apds_ros2.ecs.world import FROM_SCENARIO, World
+from apds_ros2.package import Package
+from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsOutputs
+from apds_ros2.scheduler.policies import HeapOrder
+from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.track.geometry import CCW, CW, Track, default_track, load_track
+
+STEP = c.CONTROL_PERIOD_S
+LAG_AVAILABLE = 2 * STEP     # s: DS says available -> a waiting package is picked up
+LAG_ARRIVAL = 1 * STEP       # s: a package arrives while the AGV waits -> picked up
+START = 0                    # side of the initial pose (CCW = +1 and CW = -1 otherwise)
+SIDE_NAMES = {START: 'start', CCW: 'ccw', CW: 'cw'}
+TIME_EPS = 1e-6
+
+
+def tick_of(t: float) -> int:
+    """The first tick at or after time ``t`` (the ECS applies a request due at t there)."""
+    k = round(t / STEP)
+    return k + 1 if k * STEP < t - 1e-9 else k
+
+
+def wait_ticks(delivery_time: float) -> int:
+    """Ticks from standing still to the drop-off: the DS reports once it has stood
+    ``delivery_time`` (at least one tick, as it judges stillness between two ticks)."""
+    return max(1, math.ceil(delivery_time / STEP - 1e-6))
+
+
+# --- workloads ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """A package as the schedulers see it; ``release`` is its arrival (a tick time)."""
+
+    id: int
+    house: int
+    release: float
+    deadline: float
+    delivery_time: float
+
+
+def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
+    """A Scenario from a path, a parsed mapping, a Scenario, or '' for Table 1."""
+    if isinstance(spec, Scenario):
+        return spec
+    if isinstance(spec, dict):
+        return parse_scenario(spec, source='<model>', name=str(spec.get('name', 'model')))
+    return load_scenario(spec or DEFAULT_SCENARIO)
+
+
+def jobs_from_scenario(spec: str | Path | dict | Scenario) -> tuple[Job, ...]:
+    """The scenario's requests as jobs, with the ids the ECS will give them (it numbers them
+    in the order it applies them: by time, ties in file order)."""
+    scenario = scenario_of(spec)
+    if scenario.random is not None:
+        raise ValueError('a scenario with random requests has no fixed jobs')
+    ordered = sorted(enumerate(scenario.requests), key=lambda item: (item[1].at, item[0]))
+    return tuple(Job(id=i + 1, house=r.house, release=tick_of(r.at) * STEP, deadline=r.deadline,
+                     delivery_time=r.delivery_time) for i, (_, r) in enumerate(ordered))
+
+
+def jobs_from_results(results: dict[str, Any]) -> tuple[Job, ...]:
+    """The jobs of a simulated run, from the ECS's package records."""
+    return tuple(Job(id=p['id'], house=p['house'], release=p['arrival'], deadline=p['deadline'],
+                     delivery_time=p['delivery_time'])
+                 for p in sorted(results['packages'], key=lambda p: p['id']))
+
+
+def simulated_order(results: dict[str, Any]) -> tuple[int, ...]:
+    """The order in which a run picked its packages up."""
+    picked = [p for p in results['packages'] if p['picked_up'] is not None]
+    return tuple(p['id'] for p in sorted(picked, key=lambda p: (p['picked_up'], p['id'])))
+
+
+# --- the composition as an object -------------------------------------------------------------
+@dataclass
+class FixedOrderScheduler(SchedulerMachine):
+    """The SS with a fixed order: it selects only the next package of ``sequence`` (waiting for
+    it to arrive if need be, even with others waiting); ids not in it come last, by id."""
+
+    sequence: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        rank = {pid: i for i, pid in enumerate(self.sequence)}
+        n = len(self.sequence)
+        self._rank = lambda p: (rank.get(p.id, n + p.id),)
+        self.order = HeapOrder(self._rank)
+        self._next = 0
+
+    def react(self, inp: SsInputs) -> SsOutputs:
+        arrived: list[Package] = []
+        withdrawn: list[int] = []
+        if inp.queue is not None:
+            arrived, withdrawn = self._take_queue(inp.queue, inp.t)
+        if inp.available is not None:
+            self.agv_available = inp.available
+        selected = None
+        n = len(self.sequence)
+        if self.agv_available and self.pending:
+            (rank,) = self._rank(self.order.peek())
+            if rank == self._next or (rank >= n and self._next >= n):
+                selected = self.order.pop()
+                self.dispatched.add(selected.id)
+                self.agv_available = False
+                self._next += rank < n
+        return SsOutputs(selected=selected, arrived=tuple(arrived), withdrawn=tuple(withdrawn),
+                         pending=self.pending, mode=self.mode)
+
+
+def fixed_order(sequence: Sequence[int]) -> Callable[[str], SchedulerMachine]:
+    """A scheduler factory for ``Composition``: both SS machines replay ``sequence``."""
+    seq = tuple(sequence)
+    return lambda algorithm: FixedOrderScheduler(algorithm, sequence=seq)
+
+
+class Composition:
+    """run_offline's loop (apds_ros2/system/offline.py, same links, same order of reactions) as an
+    object that can be stepped, copied, fed extra requests, and given another SS; it records
+    the SS's selections, the DS's commands and availability, and the AGV's modes.
+    test/analysis/test_optimal.py checks that it reproduces run_offline byte for byte."""
+
+    def __init__(self, options: OfflineOptions | None = None, track: Track | None = None,
+                 scheduler: Callable[[str], SchedulerMachine] | None = None) -> None:
+        o = self.options = options or OfflineOptions()
+        self.track = track or (load_track(o.track_file) if o.track_file else default_track())
+        self.scenario = scenario_of(o.scenario)
+        check_against_track(self.scenario, self.track)
+        self.world = World(self.track, algorithm=o.algorithm or self.scenario.algorithm,
+                           substeps=o.substeps, off_track_limit=o.off_track_limit,
+                           pose=self.scenario.start)
+        self.runner = ScenarioRunner(self.scenario, self.world)
+        self.request_every = max(1, round(o.request_period / o.step))
+        make = scheduler or SchedulerMachine
+        self.machines = {alg: make(alg) for alg in c.ALGORITHMS}
+        self.active = o.initial_ss
+        self.agv_state, self.ds_state = agv.initial_state(), ds.DsState()
+        self.sent_version, self.sent_algorithm = -1, None
+        self.velocity: agv.AgvOutputs | None = None
+        self.pickup: int | None = None
+        self.delivered: int | None = None
+        self.cmd_event: str | None = None
+        self.selection: Package | None = None
+        self.available: bool | None = None
+        self.end: dict[str, Any] | None = None
+        self.k = 0
+        self.inject: list[tuple[int, float, float]] = []   # (house, delivery_time, deadline)
+        self.selections: list[tuple[int, int]] = []        # (tick, id)
+        self.commands: list[tuple[int, str, int, int]] = []  # (tick, action, direction, id)
+        self.available_ticks: list[int] = []               # ticks the DS said available
+        self.modes: list[str] | None = None                # AGV mode per tick, if wanted
+
+    def copy(self) -> Composition:
+        """An independent copy (the track, read-only, is shared)."""
+        return copy.deepcopy(self, {id(self.track): self.track})
+
+    def forget(self) -> None:
+        """Drop the world's trace and events and the records (the model has no use for them,
+        and they would make every copy dearer)."""
+        self.world.trace.clear()
+        self.world.events.clear()
+        self.world.drain_events()
+        self.selections.clear()
+        self.commands.clear()
+        self.available_ticks.clear()
+
+    def step(self, max_steps: int | None = None) -> bool:
+        """Step k of the loop; False once the run has ended (``end`` says why)."""
+        o, w, k = self.options, self.world, self.k
+        t = k * o.step
+        if self.velocity is not None:
+            w.set_velocity(self.velocity.x_velocity, self.velocity.y_velocity,
+                           self.velocity.angular_velocity)
+        if self.delivered is not None:
+            w.deliver(self.delivered)
+        if self.pickup is not None:
+            w.pickup(self.pickup)
+        if k > 0:
+            w.advance(o.step, now=t)
+        self.runner.apply_due(t)
+        for house, delivery_time, deadline in self.inject:
+            decision = w.add_request(house, delivery_time, deadline, topic='',
+                                     source=FROM_SCENARIO)
+            if not decision.accepted:
+                raise ValueError(f'the ECS refused an injected request: {decision.reason}')
+        self.inject.clear()
+        reason = self.runner.ended(t)
+        queue = None
+        if w.queue_version != self.sent_version or k % self.request_every == 0:
+            self.sent_version = w.queue_version
+            queue = [p.as_package() for p in w.queue]
+        switch_to = None
+        if w.algorithm != self.sent_algorithm:
+            self.sent_algorithm = w.algorithm
+            switch_to = w.algorithm
+        if reason is not None:
+            self.end = {'reason': reason, 'time': t}
+            return False
+        if max_steps is not None and k >= max_steps:
+            self.end = {'reason': f'max_steps {max_steps}', 'time': t}
+            return False
+
+        self.agv_state, self.velocity = agv.react(self.agv_state, agv.AgvInputs(
+            t=t, x=w.x, y=w.y, theta=w.theta, e=w.e,
+            start=self.cmd_event == 'start', stop=self.cmd_event == 'stop',
+            turn_around=self.cmd_event == 'turn_around'), o.agv)
+        ss = self.machines[self.active]
+        ss_out = ss.react(SsInputs(t=t, queue=queue, available=self.available))
+        self.ds_state, ds_out = ds.react(self.ds_state, ds.DsInputs(
+            t=t, x=w.x, y=w.y, theta=w.theta, selection=self.selection,
+            queue_ids=None if queue is None else frozenset(p.id for p in queue)),
+            self.track, o.ds)
+        if switch_to is not None and switch_to != self.active:
+            self.machines[switch_to].load(ss.snapshot())
+            self.active = switch_to
+        self.selection = ss_out.selected
+        self.pickup = ds_out.pickup
+        self.delivered = None if ds_out.delivered is None else ds_out.delivered[0]
+        self.available = ds_out.available
+        self.cmd_event = None if ds_out.cmd is None else ds_out.cmd.action.value
+        if ss_out.selected is not None:
+            self.selections.append((k, ss_out.selected.id))
+        if ds_out.cmd is not None:
+            self.commands.append((k, ds_out.cmd.action.value, ds_out.cmd.direction,
+                                  ds_out.cmd.package_id))
+        if ds_out.available:
+            self.available_ticks.append(k)
+        if self.modes is not None:
+            self.modes.append(self.agv_state.mode.value)
+        self.k += 1
+        return True
+
+    def run(self, max_steps: int | None = None) -> dict[str, Any]:
+        while self.step(max_steps):
+            pass
+        return self.results()
+
+    def results(self) -> dict[str, Any]:
+        """What run_offline returns."""
+        return {**self.world.results(), 'scenario': self.scenario.name,
+                'track': self.track.name, 'mode': 'lockstep', 'step': self.options.step,
+                'steps': self.k + 1, 'end': self.end}
+
+
+def simulate_order(order: Sequence[int], options: OfflineOptions | None = None,
+                   track: Track | None = None) -> dict[str, Any]:
+    """Run the composition with an SS that picks the packages in ``order`` (ids)."""
+    return Composition(options, track, scheduler=fixed_order(order)).run()
+
+
+# --- the timeline -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Leg:
+    """One package's times on a timeline (s)."""
+
+    id: int
+    pickup: float
+    stand: float          # standing still at the house
+    drop: float
+    available: float      # the DS says the AGV is back
+    lateness: float
+
+
+class ServiceModel(Protocol):
+    """What the schedulers need: a start state and one leg at a time."""
+
+    name: str
+
+    def start(self) -> Hashable: ...
+
+    def leg(self, state: Hashable, job: Job, available: float) -> tuple[Leg, Hashable]: ...
+
+    def lower_bounds(self, house: int) -> tuple[float, float]: ...
+
+
+def first_pickup(job: Job, available: float) -> float:
+    """When a leg starts: LAG_AVAILABLE after the DS said available, or LAG_ARRIVAL after the
+    package arrived, whichever is later (``available`` = 0 at the start of a run)."""
+    return max(available + LAG_AVAILABLE, tick_of(job.release) * STEP + LAG_ARRIVAL)
+
+
+@dataclass(frozen=True)
+class Timeline:
+    legs: tuple[Leg, ...]
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        return tuple(leg.id for leg in self.legs)
+
+    @property
+    def max_lateness(self) -> float:
+        return max(leg.lateness for leg in self.legs)
+
+    @property
+    def latest_drop(self) -> float:
+        return max(leg.drop for leg in self.legs)
+
+    def makespan(self, jobs: Iterable[Job]) -> float:
+        return self.latest_drop - min(j.release for j in jobs)
+
+
+def timeline(model: ServiceModel, jobs: Sequence[Job], order: Sequence[int]) -> Timeline:
+    """The predicted times of every package when they are served in ``order``."""
+    by_id = {j.id: j for j in jobs}
+    state, available, legs = model.start(), 0.0, []
+    for pid in order:
+        leg, state = model.leg(state, by_id[pid], available)
+        available = leg.available
+        legs.append(leg)
+    return Timeline(tuple(legs))
+
+
+def _q(x: float) -> float:
+    """Times rounded to a microsecond: sums of tenths compare equal when they should."""
+    return round(x, 6) + 0.0
+
+
+# --- the table model ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TableModel:
+    """Per-(side, house) constants (see the module docstring). ``out``: pickup -> standing at
+    the house; ``back``: drop-off -> available; keyed as the ``direction`` and
+    ``return_direction`` tables say. Sides and directions are START, CCW (+1), CW (-1)."""
+
+    out: dict[tuple[int, int], float]
+    back: dict[tuple[int, int], float]
+    direction: dict[tuple[int, int], int]          # (side, house) -> way to the house
+    return_direction: dict[tuple[int, int], int]   # (arrival way, house) -> way back
+    name: str = 'table'
+
+    def start(self) -> int:
+        return START
+
+    def leg(self, state: Hashable, job: Job, available: float) -> tuple[Leg, int]:
+        side, house = int(state), job.house
+        way = self.direction[(side, house)]
+        pickup = _q(first_pickup(job, available))
+        stand = _q(pickup + self.out[(side, house)])
+        drop = _q(stand + wait_ticks(job.delivery_time) * STEP)
+        back = _q(drop + self.back[(way, house)])
+        return (Leg(job.id, pickup, stand, drop, back, _q(drop - job.deadline)),
+                self.return_direction[(way, house)])
+
+    def lower_bounds(self, house: int) -> tuple[float, float]:
+        """The least out and back over every side a leg to ``house`` can start from."""
+        outs = [v for (side, h), v in self.out.items() if h == house]
+        backs = [v for (way, h), v in self.back.items() if h == house]
+        return min(outs), min(backs)
+
+    def houses(self) -> list[int]:
+        return sorted({h for _, h in self.out})
+
+    def as_dict(self) -> dict[str, Any]:
+        def rows(table: dict[tuple[int, int], Any]) -> list[list[Any]]:
+            return [[SIDE_NAMES[a], h, v] for (a, h), v in sorted(table.items())]
+        return {'out': rows(self.out), 'back': rows(self.back),
+                'direction': rows({k: SIDE_NAMES[v] for k, v in self.direction.items()}),
+                'return_direction': rows({k: SIDE_NAMES[v]
+                                          for k, v in self.return_direction.items()})}
+
+    def uniform(self) -> TableModel:
+        """The same model without sides: every out and back of a house is its mean over
+        sides (sequence-independent service: what Jackson's rule assumes)."""
+        def mean_by_house(table: dict[tuple[int, int], float]) -> dict[int, float]:
+            by: dict[int, list[float]] = {}
+            for (_, h), v in table.items():
+                by.setdefault(h, []).append(v)
+            return {h: round(statistics.fmean(vs), 2) for h, vs in by.items()}
+        out, back = mean_by_house(self.out), mean_by_house(self.back)
+        return TableModel(out={(a, h): out[h] for a, h in self.out},
+                          back={(a, h): back[h] for a, h in self.back},
+                          direction=self.direction, return_direction=self.return_direction,
+                          name='table-uniform')
+
+
+# Measured by `python -m apds_ros2.analysis.service calibrate` (defaults: 24 seeded runs of
+# 8 packages released at t = 0 to uniform houses, delivery times 1..6 s, FCFS, spec AGV):
+# the mean over that command's legs of each key (docs/scheduling.md lists n, sd, min, max).
+CALIBRATED_OUT = {
+    (START, 1): 66.1, (START, 2): 26.1, (START, 3): 31.4,
+    (CCW, 1): 68.42, (CCW, 2): 32.08, (CCW, 3): 33.38,
+    (CW, 1): 76.13, (CW, 2): 37.63, (CW, 3): 29.81,
+}
+CALIBRATED_BACK = {
+    (CCW, 1): 72.72, (CW, 1): 67.84, (CCW, 2): 39.33, (CW, 3): 31.98,
+}
+CALIBRATED_DIRECTION = {
+    (START, 1): CW, (START, 2): CCW, (START, 3): CW,
+    (CCW, 1): CW, (CCW, 2): CCW, (CCW, 3): CW,
+    (CW, 1): CCW, (CW, 2): CCW, (CW, 3): CW,
+}
+CALIBRATED_RETURN = {(CCW, 1): CW, (CW, 1): CCW, (CCW, 2): CW, (CW, 3): CCW}
+
+
+def calibrated_model() -> TableModel:
+    """The table model of the course track with the spec's AGV (constants above)."""
+    return TableModel(out=dict(CALIBRATED_OUT), back=dict(CALIBRATED_BACK),
+                      direction=dict(CALIBRATED_DIRECTION),
+                      return_direction=dict(CALIBRATED_RETURN), name='table')
+
+
+# --- the exact model ---------------------------------------------------------------------------
+@dataclass
+class _Node:
+    """The composition just after the SS heard *available*, after a sequence of houses."""
+
+    comp: Composition
+    legs: dict[int, tuple[int, int, int]] = field(default_factory=dict)  # house -> a, b, w
+
+
+class PoseModel:
+    """The exact model: every leg run through the machines from the state the previous legs
+    left (memoised per sequence of houses). State = the tuple of houses served so far.
+
+    A leg is run with a reference package (delivery time ``REF_DELIVERY`` s; its deadline is
+    irrelevant) injected the tick after the SS heard *available*: with a selection tick
+    sigma, it gives a = drop tick - sigma and b = available tick - drop tick; a package
+    of another delivery time shifts the drop-off (and everything after) by the difference
+    of ``wait_ticks``. The state it leaves is the composition one tick after the DS said
+    *available* again, with nothing waiting: an AGV standing still, in mode stop."""
+
+    REF_DELIVERY = 1.0
+    REF_DEADLINE = 0.0            # irrelevant to the leg; any time the ECS accepts
+    MAX_LEG_STEPS = 20_000
+
+    def __init__(self, options: OfflineOptions | None = None, track: Track | None = None,
+                 name: str = 'pose') -> None:
+        o = options or OfflineOptions()
+        base = OfflineOptions(scenario={'name': 'pose-model', 'algorithm': c.FCFS,
+                                        'end': {'all_delivered': False, 'max_time': 1e6}},
+                              track_file=o.track_file, agv=o.agv, ds=o.ds, step=o.step,
+                              substeps=o.substeps, request_period=o.request_period,
+                              off_track_limit=o.off_track_limit, initial_ss=o.initial_ss)
+        if abs(o.step - STEP) > 1e-12:
+            raise ValueError('the model counts in ticks of the course step, 0.1 s')
+        comp = Composition(base, track)
+        comp.step()                       # tick 0: the DS says available
+        comp.step()                       # tick 1: the SS hears it
+        comp.forget()
+        self.track = comp.track
+        self.name = name
+        self._nodes: dict[tuple[int, ...], _Node] = {(): _Node(comp)}
+        self.legs_run = 0
+
+    def start(self) -> tuple[int, ...]:
+        return ()
+
+    def _leg(self, houses: tuple[int, ...], house: int) -> tuple[int, int, int]:
+        node = self._nodes[houses]
+        if house in node.legs:
+            return node.legs[house]
+        comp = node.comp.copy()
+        sigma = comp.k
+        pid = max(comp.world.packages, default=0) + 1
+        comp.inject.append((house, self.REF_DELIVERY, self.REF_DEADLINE))
+        drop_tick = avail_tick = None
+        for _ in range(self.MAX_LEG_STEPS):
+            if not comp.step() or avail_tick is not None:
+                break                     # one tick after available: the SS has heard it
+            pkg = comp.world.packages[pid]
+            if drop_tick is None and pkg.dropped_off is not None:
+                drop_tick = round(pkg.dropped_off / STEP)
+            if drop_tick is not None and comp.available_ticks:
+                avail_tick = comp.available_ticks[-1]
+        if drop_tick is None or avail_tick is None:
+            raise RuntimeError(f'a leg to house {house} after {houses} did not end')
+        if comp.selections[0] != (sigma, pid):
+            raise RuntimeError('the leg did not start at the tick its package arrived')
+        comp.forget()
+        result = (drop_tick - sigma, avail_tick - drop_tick, wait_ticks(self.REF_DELIVERY))
+        node.legs[house] = result
+        self._nodes[(*houses, house)] = _Node(comp)
+        self.legs_run += 1
+        return result
+
+    def leg(self, state: Hashable, job: Job, available: float) -> tuple[Leg, tuple[int, ...]]:
+        houses = tuple(state)  # type: ignore[arg-type]
+        a, b, w = self._leg(houses, job.house)
+        sigma = max(round(available / STEP) + 1, tick_of(job.release))
+        drop = sigma + a + wait_ticks(job.delivery_time) - w
+        t = {name: _q(k * STEP) for name, k in (
+            ('pickup', sigma + 1), ('stand', drop - wait_ticks(job.delivery_time)),
+            ('drop', drop), ('available', drop + b))}
+        return (Leg(job.id, t['pickup'], t['stand'], t['drop'], t['available'],
+                    _q(t['drop'] - job.deadline)), (*houses, job.house))
+
+    def lower_bounds(self, house: int) -> tuple[float, float]:
+        """Out and back can be no shorter than the straight line between the two 45 ft
+        circles at 30 ft/s (the AGV's top speed), plus the ticks the links take."""
+        p, h = self.track.pickup, self.track.houses[house]
+        gap = max(0.0, math.hypot(p.x - h.x, p.y - h.y) - 2 * c.ARRIVAL_RADIUS_FT)
+        travel = gap / c.STRAIGHT_SPEED_FTPS
+        return travel + 2 * STEP, travel
+
+
+# --- calibration ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LegRecord:
+    """One leg of a simulated run, from the records of the ECS and the composition."""
+
+    id: int
+    side: int             # START, or the way the AGV came back to the station before
+    house: int
+    way: int              # the way the DS went to the house
+    turned_out: bool      # it turned around at the station first
+    out: float            # pickup -> standing at the house
+    back_way: int | None  # the way it came back
+    turned_back: bool | None
+    back: float | None    # drop-off -> available (None after the last leg of a run)
+    pickup_lag: float     # pickup - max(available, arrival) as the links predict it
+    waited: bool          # the package was there before the AGV was available
+
+
+def leg_records(comp: Composition) -> list[LegRecord]:
+    """Read each leg of a finished Composition run."""
+    packages = comp.world.packages
+    picked = sorted((p for p in packages.values() if p.picked_up is not None),
+                    key=lambda p: p.picked_up)
+    out_cmds = {pid: (action, way) for _, action, way, pid in comp.commands if pid != 0
+                and action != 'stop'}
+    returns = [(k, action, way) for k, action, way, pid in comp.commands
+               if pid == 0 and action != 'stop']
+    avail = sorted(comp.available_ticks)
+    records, side, last_avail = [], START, 0
+    for p in picked:
+        action, way = out_cmds[p.id]
+        drop_k = round(p.dropped_off / STEP)
+        ret = next(((k, a, w) for k, a, w in returns if k >= drop_k), None)
+        back_k = next((k for k in avail if k > drop_k), None)
+        waited = tick_of(p.arrival) <= last_avail + 1
+        expected = max(last_avail * STEP + LAG_AVAILABLE, p.arrival + LAG_ARRIVAL)
+        records.append(LegRecord(
+            id=p.id, side=side, house=p.house, way=way, turned_out=action == 'turn_around',
+            out=_q(p.dropped_off - wait_ticks(p.delivery_time) * STEP - p.picked_up),
+            back_way=None if ret is None else ret[2],
+            turned_back=None if ret is None else ret[1] == 'turn_around',
+            back=None if back_k is None else _q(back_k * STEP - p.dropped_off),
+            pickup_lag=_q(p.picked_up - expected), waited=waited))
+        if ret is not None:
+            side = ret[2]
+        if back_k is not None:
+            last_avail = back_k
+    return records
+
+
+def calibration_scenario(seed: int, packages: int = 8,
+                         houses: Sequence[int] = (1, 2, 3)) -> dict[str, Any]:
+    """Packages all released at t = 0: uniform houses, delivery times 1..6 s."""
+    rng = random.Random(seed)
+    return {'name': f'calibration-{seed}', 'algorithm': c.FCFS,
+            'end': {'all_delivered': True, 'max_time': 20_000},
+            'requests': [{'at': 0, 'house': rng.choice(list(houses)),
+                          'delivery_time': rng.randint(1, 6), 'deadline': 1000}
+                         for _ in range(packages)]}
+
+
+def _calibration_run(args: tuple[int, int]) -> list[LegRecord]:
+    seed, packages = args
+    comp = Composition(OfflineOptions(scenario=calibration_scenario(seed, packages)))
+    comp.run()
+    return leg_records(comp)
+
+
+def calibrate(runs: int = 24, packages: int = 8, seed: int = 1000,
+              jobs: int = 1) -> tuple[TableModel, dict[str, Any]]:
+    """The table model from ``runs`` seeded calibration runs; also per-key statistics."""
+    work = [(seed + i, packages) for i in range(runs)]
+    if jobs > 1:
+        with multiprocessing.get_context('fork').Pool(jobs) as pool:
+            batches = pool.map(_calibration_run, work)
+    else:
+        batches = [_calibration_run(w) for w in work]
+    records = [r for batch in batches for r in batch]
+    outs: dict[tuple[int, int], list[float]] = {}
+    backs: dict[tuple[int, int], list[float]] = {}
+    ways: dict[tuple[int, int], set[int]] = {}
+    rets: dict[tuple[int, int], set[int]] = {}
+    for r in records:
+        outs.setdefault((r.side, r.house), []).append(r.out)
+        ways.setdefault((r.side, r.house), set()).add(r.way)
+        if r.back is not None:
+            backs.setdefault((r.way, r.house), []).append(r.back)
+            rets.setdefault((r.way, r.house), set()).add(r.back_way)
+
+    def stats(values: list[float]) -> dict[str, float]:
+        return {'n': len(values), 'mean': round(statistics.fmean(values), 2),
+                'sd': round(statistics.pstdev(values), 2), 'min': min(values),
+                'max': max(values)}
+
+    ambiguous = {k: sorted(v) for k, v in {**ways, **rets}.items() if len(v) > 1}
+    model = TableModel(out={k: stats(v)['mean'] for k, v in sorted(outs.items())},
+                       back={k: stats(v)['mean'] for k, v in sorted(backs.items())},
+                       direction={k: min(v) for k, v in sorted(ways.items())},
+                       return_direction={k: min(v) for k, v in sorted(rets.items())})
+    lags = sorted({r.pickup_lag for r in records})
+    info = {'legs': len(records), 'runs': runs, 'packages': packages, 'seed': seed,
+            'out': {k: stats(v) for k, v in sorted(outs.items())},
+            'back': {k: stats(v) for k, v in sorted(backs.items())},
+            'turned_out': {k: sorted({r.turned_out for r in records
+                                      if (r.side, r.house) == k}) for k in sorted(outs)},
+            'turned_back': {k: sorted({r.turned_back for r in records
+                                       if (r.way, r.house) == k and r.back is not None})
+                            for k in sorted(backs)},
+            'ambiguous_directions': ambiguous, 'pickup_lag_residuals': lags}
+    return model, info
+
+
+# --- verification --------------------------------------------------------------------------
+def residuals(model: ServiceModel, results: dict[str, Any]) -> dict[str, Any]:
+    """A run's order replayed through ``model``: predicted minus simulated times."""
+    jobs = jobs_from_results(results)
+    order = simulated_order(results)
+    predicted = timeline(model, jobs, order)
+    sim = {p['id']: p for p in results['packages']}
+    rows = []
+    for leg in predicted.legs:
+        p = sim[leg.id]
+        rows.append({'id': leg.id, 'house': p['house'],
+                     'pickup_predicted': leg.pickup, 'pickup_simulated': p['picked_up'],
+                     'drop_predicted': leg.drop, 'drop_simulated': p['dropped_off'],
+                     'drop_residual': _q(leg.drop - p['dropped_off'])})
+    worst = max((abs(r['drop_residual']) for r in rows), default=0.0)
+    return {'model': model.name, 'order': list(order), 'packages': rows,
+            'max_abs_drop_residual': worst,
+            'max_lateness_predicted': predicted.max_lateness,
+            'max_lateness_simulated': results['max_lateness'],
+            'makespan_predicted': _q(predicted.makespan(jobs)),
+            'makespan_simulated': results['makespan']}
+
+
+def table1_results(options: OfflineOptions | None = None) -> dict[str, dict[str, Any]]:
+    """Table 1 simulated under FCFS and under EDF (run_offline)."""
+    o = options or OfflineOptions()
+    return {alg: run_offline(OfflineOptions(**{**o.__dict__, 'algorithm': alg}))
+            for alg in c.ALGORITHMS}
+
+
+# --- command line ----------------------------------------------------------------------------
+def _fmt_key(key: tuple[int, int]) -> str:
+    return f'{SIDE_NAMES[key[0]]:>5} h{key[1]}'
+
+
+def main(argv: Sequence[str] | None = None, prog: str = 'python -m apds_ros2.analysis.service'
+         ) -> int:
+    """``calibrate`` prints the table model's constants; ``verify`` replays Table 1."""
+    p = argparse.ArgumentParser(prog=prog, description=(
+        'The service-time model of docs/scheduling.md. "calibrate" runs seeded FCFS runs '
+        'of packages released at t = 0 and prints the per-(side, house) means that '
+        'CALIBRATED_* hold; "verify" replays the FCFS and EDF orders of Table 1 through the '
+        'table and the exact (pose) model and prints predicted minus simulated drop-offs.'))
+    p.add_argument('what', choices=('calibrate', 'verify'))
+    p.add_argument('--runs', type=int, default=24, help='calibration runs (default 24)')
+    p.add_argument('--packages', type=int, default=8, help='packages per run (default 8)')
+    p.add_argument('--seed', type=int, default=1000, help='first calibration seed (1000)')
+    p.add_argument('--jobs', type=int, default=2, help='processes (default 2)')
+    args = p.parse_args(argv)
+    if args.what == 'calibrate':
+        model, info = calibrate(args.runs, args.packages, args.seed, args.jobs)
+        print(f'{info["legs"]} legs from {args.runs} runs x {args.packages} packages '
+              f'(seeds {args.seed}..{args.seed + args.runs - 1})')
+        print('out: pickup -> standing at the house, by (side, house)')
+        for k, s in info['out'].items():
+            print(f'  {_fmt_key(k)}: way {SIDE_NAMES[model.direction[k]]:>3}, turned '
+                  f'{info["turned_out"][k]}, n {s["n"]:3d}  mean {s["mean"]:6.2f}  '
+                  f'sd {s["sd"]:5.2f}  min {s["min"]:6.1f}  max {s["max"]:6.1f}')
+        print('back: drop-off -> available, by (way to the house, house)')
+        for k, s in info['back'].items():
+            print(f'  {_fmt_key(k)}: back {SIDE_NAMES[model.return_direction[k]]:>3}, turned '
+                  f'{info["turned_back"][k]}, n {s["n"]:3d}  mean {s["mean"]:6.2f}  '
+                  f'sd {s["sd"]:5.2f}  min {s["min"]:6.1f}  max {s["max"]:6.1f}')
+        print(f'directions seen both ways: {info["ambiguous_directions"] or "none"}')
+        print(f'pickup lag residuals (pickup - max(available + {LAG_AVAILABLE:g}, '
+              f'arrival + {LAG_ARRIVAL:g})): {info["pickup_lag_residuals"]}')
+        names = {START: 'START', CCW: 'CCW', CW: 'CW'}
+        print('CALIBRATED_OUT =', {f'({names[a]}, {h})': v for (a, h), v in model.out.items()})
+        print('CALIBRATED_BACK =', {f'({names[a]}, {h})': v for (a, h), v in model.back.items()})
+        return 0
+    by_alg = table1_results()
+    table = calibrated_model()
+    for alg in by_alg:
+        comp = Composition(OfflineOptions(algorithm=alg))
+        comp.run()
+        print(f'Table 1 {alg}, the legs as simulated (table model in brackets):')
+        for r in leg_records(comp):
+            back = '' if r.back is None else (
+                f'  back {r.back:5.1f} ({table.back[(r.way, r.house)]:5.1f}) '
+                f'{SIDE_NAMES[r.back_way]}{" after a turn-around" if r.turned_back else ""}')
+            print(f'  id {r.id} house {r.house} from {SIDE_NAMES[r.side]:>5}: out {r.out:5.1f} '
+                  f'({table.out[(r.side, r.house)]:5.1f}) {SIDE_NAMES[r.way]}'
+                  f'{" after a turn-around" if r.turned_out else ""}{back}')
+    for model in (table, PoseModel()):
+        for alg, results in by_alg.items():
+            r = residuals(model, results)
+            print(f'{model.name} model, Table 1 {alg} order {r["order"]}:')
+            for row in r['packages']:
+                print(f'  id {row["id"]} house {row["house"]}: drop predicted '
+                      f'{row["drop_predicted"]:7.1f}  simulated {row["drop_simulated"]:7.1f}'
+                      f'  residual {row["drop_residual"]:+6.1f}')
+            print(f'  max |residual| {r["max_abs_drop_residual"]:.1f} s; max lateness '
+                  f'{r["max_lateness_predicted"]:.1f} predicted, '
+                  f'{r["max_lateness_simulated"]:.1f} simulated; makespan '
+                  f'{r["makespan_predicted"]:.1f} predicted, {r["makespan_simulated"]:.1f} '
+                  'simulated')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

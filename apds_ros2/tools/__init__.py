@@ -1,0 +1,1 @@
+"""The commands behind ./apds: the CLI, benchmarks, soak and flood."""

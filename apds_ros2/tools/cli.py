@@ -1,0 +1,318 @@
+"""./apds subcommands (the one door; README lists them). Run with the workspace sourced."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from apds_ros2 import constants as c
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future, ProcessPoolExecutor
+
+    from apds_ros2.system.bringup import ApdsSystem, RunOptions
+
+COMMANDS: dict[str, tuple[str, Callable[[Sequence[str]], int]]] = {}
+
+
+def command(name: str, summary: str) -> Callable:
+    def register(fn: Callable[[Sequence[str]], int]) -> Callable[[Sequence[str]], int]:
+        COMMANDS[name] = (summary, fn)
+        return fn
+    return register
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
+    """A one-line progress display: sim time, deliveries done/total, AGV state and DS phase
+    (into ``sink`` instead, for a run in another process to be shown after)."""
+    interactive = sys.stdout.isatty()
+    last = {'text': ''}
+
+    def show(system: ApdsSystem) -> None:
+        world = system.sim.world if system.sim is not None else None
+        if world is None:
+            return
+        done = sum(p.dropped_off is not None for p in world.packages.values())
+        total = max(len(world.packages), world.expected_scenario_requests)
+        text = (f'[{label}] t={world.time:7.1f} s  delivered {done}/{total}'
+                f'  AGV {system.agv._state.mode.value:<11} DS {system.ds._state.phase.value}')
+        if text == last['text']:
+            return
+        last['text'] = text
+        if sink is not None:
+            sink.append(text)
+        elif interactive:
+            print('\r' + text.ljust(100), end='', flush=True)
+        else:
+            print(text, flush=True)
+    return show
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--scenario', default='',
+                   help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
+                   help='lockstep (default): deterministic, as fast as the graph answers; '
+                        'realtime: paced at --rtf times real time, to watch')
+    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+                   help='real-time factor in realtime mode (course: 2.0)')
+    p.add_argument('--executor', choices=('single', 'events'), default='events',
+                   help="rclpy executor spinning the nodes: 'events' (default: "
+                        "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
+    p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
+                   help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
+                        "('state', default) or since the run started ('run')")
+    p.add_argument('--controller', choices=('spec', 'tracker'), default='spec',
+                   help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
+                        'tracking controller (docs/agv.md)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
+
+
+def run_options(args: argparse.Namespace, algorithm: str, results_file: str = '') -> RunOptions:
+    from apds_ros2.system.bringup import RunOptions
+    return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
+                      algorithm=algorithm, results_file=results_file, executor=args.executor,
+                      agv_overrides={'turn_clock': args.turn_clock,
+                                     'controller': args.controller},
+                      sim_overrides={'seed': args.seed})
+
+
+@command('demo', 'the main job: Table 1 under FCFS, then EDF, with the report')
+def demo(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(
+        prog='./apds demo', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            'Run the whole system (the ECS simulator and the APDS nodes: agv, ss_fcfs, ss_edf,\n'
+            'ds and the lifecycle manager) on a scenario once per algorithm, print Table 1\n'
+            'with both drop-off columns, each package\'s lateness, each algorithm\'s maximum\n'
+            'lateness and makespan, and write a report folder. The ROS graph of the first run\n'
+            'is captured while it runs and drawn as the composition diagram.'),
+        epilog=(
+            'report folder (--out):\n'
+            '  report.md                 Table 1 filled in, the metrics, every picture\n'
+            '  results.json              per algorithm: packages (arrival, deadline, pick-up,\n'
+            '                            drop-off, lateness), max_lateness, makespan\n'
+            '  table.md, table.csv       Table 1 with both drop-off columns\n'
+            '  sim-<ALG>.json            the simulator\'s own record of each run (with trace)\n'
+            '  graph.json                nodes and topics of the running system\n'
+            '  diagram.svg, diagram.png  the APDS composition machine and the ECS\n'
+            '  track-<ALG>.png           driven path coloured by |e(t)|\n'
+            '  displacement-<ALG>.png    e(t) against eps1, eps2 and the half-width\n'
+            '  gantt-<ALG>.png           per package: wait, travel, delivery, deadline\n'
+            '  lateness.png              lateness per package, algorithms side by side\n'
+            '\nexit status: 0 when every run delivered everything, 1 otherwise.'))
+    add_run_options(p)
+    p.add_argument('--algorithms', default='FCFS,EDF',
+                   help='comma-separated algorithms to run, in order (default FCFS,EDF)')
+    p.add_argument('--out', default='out/demo', help='report folder (default out/demo)')
+    p.add_argument('--optimum', choices=('table', 'exact', 'none'), default='table',
+                   help='the optimal schedule beside FCFS and EDF (docs/scheduling.md): on the '
+                        "measured service-time table ('table', default, instant) or leg by leg "
+                        "through the machines ('exact', ~1 min for Table 1, the true optimum)")
+    p.add_argument('--no-plots', action='store_true',
+                   help='skip the pictures (plots and diagram); the tables and graph.json are '
+                        'still written')
+    args = p.parse_args(argv)
+    algorithms = [a.strip().upper() for a in args.algorithms.split(',') if a.strip()]
+    if not algorithms:
+        p.error('--algorithms names no algorithm')
+    for a in algorithms:
+        if a not in c.ALGORITHMS:
+            p.error(f'unknown algorithm {a!r}; use {", ".join(c.ALGORITHMS)}')
+    from apds_ros2.report import table
+    from apds_ros2.report.graph import GraphCapture, missing
+    from apds_ros2.system.bringup import run_once
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    by_alg: dict[str, dict] = {}
+    capture = GraphCapture()
+    started = time.monotonic()
+    # The first run here (its graph is captured for the diagram), the others meanwhile in a
+    # process of their own on the second DDS domain: two cores, and the runs do not meet.
+    worker, later = _start_elsewhere(args, algorithms[1:], out)
+    try:
+        for index, alg in enumerate(algorithms):
+            if index == 0:
+                show = _progress_line(alg)
+
+                def progress(system: ApdsSystem, show: Callable = show) -> None:
+                    show(system)
+                    capture.offer(system)
+
+                t0 = time.monotonic()
+                results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
+                                   progress=progress)
+                if sys.stdout.isatty():
+                    print()
+                wall = time.monotonic() - t0
+            else:
+                results, wall, lines = later[alg].result()
+                for text in lines[-1:] if sys.stdout.isatty() else lines:
+                    print(text, flush=True)
+            results['wall_time'] = wall
+            by_alg[alg] = results
+            _say(f'[{alg}] {results["delivered"]}/{results["requested"]} delivered, '
+                 f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
+                 f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
+            if not results['complete']:
+                _say(f'[{alg}] the run did not complete: {results.get("end")}')
+    except BaseException:
+        if worker is not None:
+            worker.shutdown(wait=False, cancel_futures=True)
+        raise
+    if capture.graph is None:
+        _say('graph: not captured (the lifecycle manager never reported the APDS active); '
+             'no diagram')
+    elif not capture.complete:
+        _say(f'graph: captured without {", ".join(missing(capture.graph))}')
+    from apds_ros2.agv.machine import AgvParams
+    from apds_ros2.report.build import write_report
+    from apds_ros2.system.offline import OfflineOptions
+    optimum = args.optimum
+    if optimum == 'table' and args.controller != 'spec':
+        optimum = 'exact'     # the table was measured with the spec's controller
+    offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
+                             agv=AgvParams(turn_clock=args.turn_clock))
+    try:
+        written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
+                               optimum=optimum, offline_options=offline, helper=worker)
+    finally:
+        if worker is not None:
+            worker.shutdown()
+    _say('')
+    _say(table.text(by_alg, algorithms).rstrip())
+    latest = [(r['latest_drop_off'], alg) for alg, r in by_alg.items()
+              if r['latest_drop_off'] is not None]
+    if latest:
+        t, alg = max(latest)
+        _say(f'latest drop-off: {t:.1f} s ({alg})')
+    optimal = json.loads((out / 'results.json').read_text()).get('optimal', {})
+    best = optimal.get('OPTIMAL')
+    if isinstance(best, dict) and isinstance(best.get('simulated'), dict):
+        note = (' (approximate: --optimum exact for the true optimum)'
+                if optimum == 'table' else '')
+        _say(f'optimum on the {optimal.get("model")} model{note}, replayed in the simulator: '
+             f'order {best.get("order")}, max lateness '
+             f'{best["simulated"].get("max_lateness")} s, makespan '
+             f'{best["simulated"].get("makespan")} s')
+    _say('')
+    sims = [out / f'sim-{alg}.json' for alg in algorithms if (out / f'sim-{alg}.json').is_file()]
+    _say(f'report: {out}/report.md; files written ({time.monotonic() - started:.1f} s wall):')
+    for path in sorted(set(written + sims), key=lambda q: q.name):
+        _say(f'  {path}')
+    return 0 if all(r['complete'] for r in by_alg.values()) else 1
+
+
+def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float, list[str]]:
+    """One run on DDS domain ``domain`` (a process of its own: rcl reads the domain at init);
+    its results, its wall time and its progress lines."""
+    import os
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    from apds_ros2.system.bringup import run_once
+    lines: list[str] = []
+    t0 = time.monotonic()
+    results = run_once(options, progress=_progress_line(options.algorithm, lines))
+    return results, time.monotonic() - t0, lines
+
+
+def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
+                     out: Path) -> tuple[ProcessPoolExecutor | None, dict[str, Future]]:
+    """A worker process, and in it the runs of ``algorithms`` one after another on the second
+    DDS domain (constants.SECOND_DOMAIN_OFFSET), beside the run in this process; the worker
+    then draws half the report's plots."""
+    if not algorithms:
+        return None, {}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from apds_ros2.shim.harness import second_domain
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
+    domain = second_domain()
+    futures = {alg: pool.submit(_run_in_domain,
+                                run_options(args, alg, str(out / f'sim-{alg}.json')), domain)
+               for alg in algorithms}
+    return pool, futures
+
+
+@command('run', 'one run of the whole system (or the APDS alone with --no-sim)')
+def run(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog='./apds run', description=(
+        'Bring up the APDS nodes in one process, with the ECS simulator unless --no-sim.'))
+    add_run_options(p)
+    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
+                   help="initial algorithm (default: the scenario's)")
+    p.add_argument('--results', default='', help='write the simulator results JSON here')
+    p.add_argument('--no-sim', action='store_true',
+                   help='APDS only: drive an external simulator (./apds sim, or the bridge)')
+    args = p.parse_args(argv)
+    from apds_ros2.system.bringup import run_once
+    options = run_options(args, args.algorithm, args.results)
+    options.with_sim = not args.no_sim
+    options.timeout = float('inf')
+    try:
+        results = run_once(options, progress=None if args.no_sim else _progress_line('run'))
+    except KeyboardInterrupt:
+        return 130
+    if results is not None:
+        print()
+        _say(json.dumps({k: results[k] for k in ('requested', 'delivered', 'max_lateness',
+                                                  'makespan', 'latest_drop_off', 'complete')}))
+    return 0
+
+
+def _delegate(module: str, prog: str) -> Callable[[Sequence[str]], int]:
+    def run_module(argv: Sequence[str]) -> int:
+        import importlib
+        return int(importlib.import_module(module).main(list(argv), prog=prog) or 0)
+    return run_module
+
+
+for _name, _summary, _module in (
+        ('experiment', 'FCFS vs EDF vs the optimum over many seeded random workloads',
+         'apds_ros2.analysis.experiment'),
+        ('epsilon', 'why two thresholds: the AGV with eps1 = eps2 against the spec\'s 7/10 ft',
+         'apds_ros2.analysis.epsilon'),
+        ('sim', 'the ECS simulator alone, with its ros_shim HTTP endpoint and web page',
+         'apds_ros2.shim.sim_cli'),
+        ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
+         'apds_ros2.bridge.cli'),
+        ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
+         'apds_ros2.tools.bench'),
+        ('soak', 'random packages, the package books audited at every step, faults injected',
+         'apds_ros2.tools.soak'),
+        ('flood', '10,000 malformed requests on the ros_shim endpoint; nothing may give way',
+         'apds_ros2.tools.flood')):
+    COMMANDS[_name] = (_summary, _delegate(_module, f'./apds {_name}'))
+
+
+@command('help', 'this list')
+def help_(argv: Sequence[str]) -> int:
+    _say('usage: ./apds <command> [options]   (./apds <command> --help for its options)\n')
+    _say('  setup      bootstrap the workspace only (venv, ROS 2 Jazzy wheels, colcon build)')
+    _say('  test       the whole test suite (pytest; extra arguments go to pytest)')
+    for name, (summary, _) in COMMANDS.items():
+        _say(f'  {name:<10} {summary}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    name = argv[0] if argv else 'help'
+    if name not in COMMANDS:
+        print(f'./apds: unknown command {name!r}\n', file=sys.stderr)
+        help_([])
+        return 2
+    return COMMANDS[name][1](argv[1:])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

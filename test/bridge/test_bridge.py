@@ -1,0 +1,355 @@
+"""The ros_shim bridge: the APDS drives a simulator over HTTP with no change to it.
+
+APDS + bridge run in this test's ROS domain d; the simulator + endpoint in domain d + 100
+(``harness.second_domain()``), so nothing can loop between them except through HTTP.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import socket
+import threading
+import time
+import urllib.parse
+from collections.abc import Iterator
+from contextlib import contextmanager
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any, ClassVar
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from std_msgs.msg import Float64, String
+
+from apds_interfaces.msg import PackageQueue, PickupRequest
+from apds_ros2 import constants as c
+from apds_ros2.bridge.link import CONNECTED, LOST, WAITING
+from apds_ros2.bridge.node import RosShimBridgeNode
+from apds_ros2.qos import qos_for
+from apds_ros2.shim.harness import Spinner, scenario_file, second_domain, sim_endpoint
+from apds_ros2.system.bringup import ApdsSystem, RunOptions
+from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.track.geometry import default_track
+
+RTF = 10.0              # reconnect tests: fast, timing does not matter there
+DELIVERY_RTF = 5.0      # the delivery test: each wall millisecond of HTTP loop is 5 ms simulated
+FAST = [Parameter('backoff_initial', value=0.05), Parameter('backoff_max', value=0.3)]
+# The delivery test polls tighter than the course needs (2x real time leaves 50 ms a step)
+# and starts sooner: the first package is due 3 s (0.6 s wall) after the simulator starts.
+TIGHT = [Parameter('backoff_initial', value=0.02), Parameter('backoff_max', value=0.1),
+         Parameter('settle_period', value=0.2), Parameter('poll_period', value=0.002),
+         Parameter('drain_period', value=0.001)]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def wait(predicate, timeout: float = 10.0, what: str = ''):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f'timed out waiting for {what or predicate}')
+
+
+@pytest.fixture
+def ctx() -> Iterator[Context]:
+    """A context in this run's own domain d (the APDS's and the bridge's side)."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        if context.ok():
+            rclpy.shutdown(context=context)
+
+
+class Listener(Node):
+    """Records what the bridge publishes."""
+
+    def __init__(self, context: Context) -> None:
+        super().__init__('bridge_test_listener', context=context)
+        self.got: dict[str, list] = {}
+        for msg_type, topic in ((Float64, c.TIME), (Float64, c.ANGLE_POSITION),
+                                (Float64, c.ANGLE_POSITION_SPEC), (Float64, c.X_POSITION),
+                                (PackageQueue, c.REQUEST), (String, c.ALGORITHM)):
+            self.got[topic] = []
+            self.create_subscription(msg_type, topic,
+                                     lambda m, t=topic: self.got[t].append(m), qos_for(topic))
+
+    def values(self, topic: str) -> list:
+        return [m.data for m in list(self.got[topic])]
+
+
+# --- APDS <-> bridge <-> HTTP <-> endpoint <-> simulator ---------------------------------
+SMALL = [{'at': 3, 'delivery_time': 2, 'house': 3, 'deadline': 300},
+         {'at': 5, 'delivery_time': 1, 'house': 2, 'deadline': 200}]
+# Bridge-vs-direct tolerance on each drop-off time (docs/course-compatibility.md, "Bridge
+# vs direct"): the HTTP loop adds 0 to 2 control steps of delay; the spec's AGV machine
+# switches turns on e(t) thresholds and every turn restarts its speed ramp 30/(1+e^-(t-5)),
+# so a step's delay can add or save a whole turn (seconds) on a leg, and legs add up. An AGV
+# that missed a stop would be a lap (~100 s) late: outside it.
+def drop_off_tolerance(t_direct: float) -> float:
+    return 45.0 + 0.05 * t_direct
+
+
+@contextmanager
+def apds_with_bridge(context: Context, url: str,
+                     algorithm: str = '') -> Iterator[tuple[ApdsSystem, Any]]:
+    # The initial SS as the direct path starts it (RunOptions.algorithm); /algorithm rules.
+    system = ApdsSystem(RunOptions(mode='realtime', with_sim=False, timeout=600.0,
+                                   algorithm=algorithm), context)
+    bridge = RosShimBridgeNode(context=context, url=url, parameter_overrides=TIGHT)
+    system.executor.add_node(bridge)
+    stop = Future()
+
+    def spin() -> None:
+        while not stop.done() and context.ok():
+            system.executor.spin_until_future_complete(stop, timeout_sec=0.2)
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        yield system, bridge
+    finally:
+        stop.set_result(True)
+        thread.join(timeout=10)
+        system.executor.remove_node(bridge)
+        bridge.destroy_node()
+        system.close()
+
+
+def run_through_bridge(ctx: Context, scenario: str, algorithm: str = '',
+                       timeout: float = 120.0) -> tuple[dict, dict, dict]:
+    """(bridged results, direct results, bridge stats) of one scenario."""
+    # The direct ROS 2 path's results: the offline composition equals the lockstep ROS graph
+    # number for number (test_e2e), and the realtime direct path equals it on a quiet machine.
+    direct = run_offline(OfflineOptions(scenario=scenario, algorithm=algorithm))
+    port = free_port()
+    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}', algorithm) as (system, bridge):
+        wait(lambda: system.manager.active, 20, 'the APDS to come up')
+        assert bridge.link.state == WAITING             # no simulator yet: it waits
+        with sim_endpoint(scenario=scenario, rtf=DELIVERY_RTF, port=port,
+                          domain_id=second_domain(), sim_params={'algorithm': algorithm},
+                          shim_params={'flush_period': 0.001}) as ep:
+            assert ep.sim.wait_finished(timeout=timeout), 'the run did not finish'
+            results = ep.sim.results()
+            stats = bridge.stats()
+    return results, direct, stats
+
+
+def check_agreement(results: dict, direct: dict, stats: dict) -> None:
+    assert results['complete'] and results['delivered'] == direct['delivered']
+    assert results['refusals'] == 0
+    assert stats['unparsed'] == {} and stats['rejected'] == 0 and stats['losses'] == 0
+    assert stats['frames'] > 0.8 * results['steps'], 'the bridge missed many steps'
+    by_id = {p['id']: p for p in results['packages']}
+    ref = {p['id']: p for p in direct['packages']}
+    order = [p['id'] for p in sorted(results['packages'], key=lambda p: p['picked_up'])]
+    assert order == [p['id'] for p in sorted(direct['packages'], key=lambda p: p['picked_up'])]
+    houses = default_track().houses
+    for pid, p in by_id.items():
+        house = houses[p['house']]
+        row = min(results['trace'], key=lambda r: abs(r[0] - p['dropped_off']))
+        assert math.dist(row[1:3], (house.x, house.y)) <= c.ARRIVAL_RADIUS_FT
+        assert abs(p['dropped_off'] - ref[pid]['dropped_off']) <= drop_off_tolerance(
+            ref[pid]['dropped_off']), (
+            pid, p['dropped_off'], ref[pid]['dropped_off'])
+    assert results['displacement']['max_abs'] < c.ARRIVAL_RADIUS_FT
+    deltas = [round(by_id[pid]['dropped_off'] - ref[pid]['dropped_off'], 1) for pid in ref]
+    print(f'\nbridge vs direct: drop-off deltas {deltas} s; makespan '
+          f'{results["makespan"]:.1f} vs {direct["makespan"]:.1f} s; max lateness '
+          f'{results["max_lateness"]:.1f} vs {direct["max_lateness"]:.1f} s; max|e| '
+          f'{results["displacement"]["max_abs"]:.1f} vs {direct["displacement"]["max_abs"]:.1f}'
+          f' ft; frames {stats["frames"]}/{results["steps"]} steps')
+
+
+def test_apds_through_the_bridge_delivers_like_the_direct_path(ctx, tmp_path):
+    scenario = scenario_file(tmp_path / 'small.yaml', SMALL, max_time=900.0)
+    check_agreement(*run_through_bridge(ctx, scenario))
+
+
+@pytest.mark.skipif(not os.environ.get('APDS_SLOW_TESTS'),
+                    reason='Table 1 through the bridge takes ~2.5 min per algorithm: '
+                           'APDS_SLOW_TESTS=1 runs it')
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize('algorithm', ['FCFS', 'EDF'])
+def test_table1_through_the_bridge(ctx, algorithm):
+    check_agreement(*run_through_bridge(ctx, '', algorithm, timeout=400.0))
+
+
+def test_simulator_in_edf_switches_an_apds_started_in_fcfs(ctx, tmp_path):
+    # The bridge hands over /algorithm before the first step (settle_period), so the APDS
+    # has switched before its delivery service first reports the AGV available.
+    scenario = scenario_file(tmp_path / 'one.yaml', SMALL[:1], algorithm='EDF', max_time=300.0)
+    port = free_port()
+    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}') as (system, _bridge):
+        wait(lambda: system.manager.active, 20, 'the APDS to come up')
+        with sim_endpoint(scenario=scenario, rtf=RTF, port=port,
+                          domain_id=second_domain()) as ep:
+            assert ep.sim.wait_finished(timeout=60), 'the run did not finish'
+            results = ep.sim.results()
+        assert system.ss_edf.active and not system.ss_fcfs.active
+    assert results['complete'] and results['refusals'] == 0
+    assert [p['algorithm'] for p in results['packages']] == ['EDF']
+
+
+# --- not there yet, going away, coming back ----------------------------------------------
+def test_bridge_waits_loses_and_reconnects(ctx):
+    port = free_port()
+    bridge = RosShimBridgeNode(context=ctx, url=f'http://127.0.0.1:{port}',
+                               parameter_overrides=FAST)
+    listener = Listener(ctx)
+    spinner = Spinner(ctx, [bridge, listener]).start()
+    try:
+        time.sleep(0.4)
+        assert bridge.link.state == WAITING and listener.values(c.TIME) == []
+        with sim_endpoint(rtf=RTF, port=port, domain_id=second_domain()) as ep:
+            wait(lambda: bridge.link.state == CONNECTED, 5, 'connected')
+            wait(lambda: len(listener.values(c.TIME)) > 10, 5, '/time through the bridge')
+            ep.shim.close()                                        # the simulator goes away
+            wait(lambda: bridge.link.state == LOST, 5, 'lost')
+            time.sleep(0.1)
+            n = len(listener.values(c.TIME))
+            time.sleep(0.3)
+            assert len(listener.values(c.TIME)) == n, 'published while the link was down'
+            last = listener.values(c.TIME)[-1]
+            ep.shim.reopen()                                       # ... and comes back
+            wait(lambda: bridge.link.state == CONNECTED, 5, 'reconnected')
+            wait(lambda: len(listener.values(c.TIME)) > n + 10, 5, '/time again')
+            assert listener.values(c.TIME)[-1] > last + 0.3       # its clock ran on
+            stats = bridge.stats()
+            lines = [text for _, _, text in bridge.link.history]
+        assert stats['connects'] == 2 and stats['losses'] == 1
+        kinds = [text.split()[0] for text in lines]
+        assert kinds == ['waiting', 'connected', 'lost', 'reconnected'], lines
+    finally:
+        spinner.stop()
+
+
+# --- an older-version simulator, with bad values ------------------------------------------
+class FakeCourseSim(ThreadingHTTPServer):
+    """A ros_shim simulator of the older kind (plain type names, the spec's /AVGanglePosition
+    only) that now and then answers nonsense."""
+
+    daemon_threads = True
+    allow_reuse_address = True
+    TABLE: ClassVar[dict[str, str]] = {
+        '/time': 'Float64', '/AGVxPosition': 'Float64', '/AGVyPosition': 'Float64',
+        '/AVGanglePosition': 'Float64', '/displacement': 'Float64', '/request': 'List',
+        '/algorithm': 'String', '/AGVxVelocity': 'Float64', '/AGVyVelocity': 'Float64',
+        '/AGVangularVelocity': 'Float64', '/pickup': 'Dictionary', '/delivered': 'Dictionary'}
+    PACKAGE: ClassVar[dict[str, int]] = {'delivery_time': 3, 'deadline': 140, 'locationX': 290,
+                                         'locationY': 115, 'houseNumber': 3, 'id': 4}
+
+    def __init__(self) -> None:
+        super().__init__(('127.0.0.1', 0), FakeHandler)
+        self.t = 0.0
+        self.n = 0
+        self.time_polls = 0
+        self.posts: list[tuple[str, dict]] = []
+        self.lock = threading.Lock()
+
+    def answer(self, path: str) -> tuple[int, bytes]:
+        with self.lock:
+            self.n += 1
+            n = self.n
+            if path == '/time':
+                self.time_polls += 1
+                k = self.time_polls
+                bad = (b'not json', b'{"Wrong": 1}', b'{"Float64": "abc"}', b'[1, 2]')
+                if k % 5 == 0:
+                    return 200, bad[(k // 5) % len(bad)]
+                self.t += 0.1
+                return 200, json.dumps({'Float64': round(self.t, 1)}).encode()
+        if path == '/':
+            return 200, json.dumps(self.TABLE).encode()
+        if path == '/AVGanglePosition':
+            return 200, b'{"Float64": 1.25}'
+        if path in ('/AGVxPosition', '/AGVyPosition', '/displacement'):
+            return 200, b'{"Float64": 100}'
+        if path == '/request':
+            good = [self.PACKAGE]
+            return 200, json.dumps({'List': good if n % 3 else [{'id': 'x'}]}).encode()
+        if path == '/algorithm':
+            return 200, b'{"String": "FIFO"}'
+        return 404, b'{"error": "no such topic"}'
+
+
+class FakeHandler(BaseHTTPRequestHandler):
+    server: FakeCourseSim
+    protocol_version = 'HTTP/1.0'           # no keep-alive: a connection per request
+
+    def log_message(self, *args: Any) -> None:
+        pass
+
+    def _reply(self, status: int, body: bytes) -> None:
+        self.send_response(status)
+        self.send_header('Content-Length', str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+    def do_GET(self) -> None:
+        self._reply(*self.server.answer(urllib.parse.urlsplit(self.path).path))
+
+    def do_POST(self) -> None:
+        split = urllib.parse.urlsplit(self.path)
+        query = dict(urllib.parse.parse_qsl(split.query))
+        with self.server.lock:
+            self.server.posts.append((split.path, query))
+        self._reply(200, json.dumps({k: v for k, v in query.items()}).encode())
+
+
+class Writer(Node):
+    def __init__(self, context: Context) -> None:
+        super().__init__('bridge_test_writer', context=context)
+        self.vx = self.create_publisher(Float64, c.X_VELOCITY, qos_for(c.X_VELOCITY))
+        self.pickup = self.create_publisher(PickupRequest, c.PICKUP, qos_for(c.PICKUP))
+
+
+def test_bridge_skips_bad_values_and_speaks_the_older_dialect(ctx):
+    fake = FakeCourseSim()
+    server = threading.Thread(target=fake.serve_forever, kwargs={'poll_interval': 0.05},
+                              daemon=True)
+    server.start()
+    bridge = RosShimBridgeNode(context=ctx, url=f'http://127.0.0.1:{fake.server_port}')
+    listener, writer = Listener(ctx), Writer(ctx)
+    spinner = Spinner(ctx, [bridge, listener, writer]).start()
+    try:
+        wait(lambda: len(listener.values(c.TIME)) > 30, 10, '/time through the bridge')
+        wait(lambda: bridge.stats()['unparsed'].get(c.REQUEST, 0) > 0, 10, 'a bad queue')
+        wait(lambda: listener.got[c.REQUEST] and listener.values(c.ALGORITHM), 5, 'state')
+        wait(lambda: writer.vx.get_subscription_count() > 0, 5, 'the bridge subscribing')
+        writer.vx.publish(Float64(data=2.5))
+        writer.pickup.publish(PickupRequest(id=4, time=1.0))
+        wait(lambda: len(fake.posts) >= 2, 5, 'posts')
+    finally:
+        spinner.stop()
+        fake.shutdown()
+        fake.server_close()
+    stats = bridge.stats()
+    assert stats['state'] == CONNECTED and stats['losses'] == 0
+    assert stats['unparsed'][c.TIME] > 0, stats
+    times = listener.values(c.TIME)
+    assert all(isinstance(t, float) for t in times)
+    assert all(b > a for a, b in itertools.pairwise(times)), 'a bad /time got through'
+    assert stats['angle_topic'] == c.ANGLE_POSITION_SPEC
+    assert set(listener.values(c.ANGLE_POSITION)) == {1.25}
+    assert set(listener.values(c.ANGLE_POSITION_SPEC)) == {1.25}
+    assert listener.values(c.ALGORITHM) == ['FCFS']                    # 'FIFO' upstream
+    for q in listener.got[c.REQUEST]:
+        assert [(p.id, p.house_number, p.location_x) for p in q.packages] == [(4, 3, 290.0)]
+        assert all(math.isnan(p.arrival_time) for p in q.packages)
+    posts = dict(fake.posts)
+    assert posts['/AGVxVelocity'] == {'Float64': '2.5'}                # older type names
+    assert json.loads(posts['/pickup']['Dictionary']) == FakeCourseSim.PACKAGE
