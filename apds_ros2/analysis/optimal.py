@@ -31,13 +31,13 @@ import argparse
 import sys
 import time
 from collections.abc import Hashable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from apds_ros2 import constants as c
 from apds_ros2.analysis import service as sv
 from apds_ros2.analysis.service import Job, ServiceModel, Timeline
-from apds_ros2.system.offline import OfflineOptions
+from apds_ros2.system.composition import OfflineOptions
 
 EPS = 1e-6
 POLICIES = (c.FCFS, c.EDF)
@@ -264,9 +264,8 @@ def compare(by_algorithm_results: dict[str, dict], model: ServiceModel | None = 
     best = branch_and_bound(model, jobs, incumbents=list(orders.values()))
     replayed = None
     if replay:
-        o = options or OfflineOptions()
-        replayed = sv.simulate_order(best.order, OfflineOptions(
-            **{**o.__dict__, 'scenario': scenario_of_jobs(jobs), 'algorithm': c.FCFS}))
+        replayed = sv.simulate_order(best.order, replace(
+            options or OfflineOptions(), scenario=scenario_of_jobs(jobs), algorithm=c.FCFS))
     out[OPTIMAL] = _policy_block(jobs, best.timeline, replayed)
     out[OPTIMAL]['search'] = best.as_dict()
     for alg in runs:

@@ -3,7 +3,7 @@
 A schedule is a sequence of legs. Leg i picks package i up at the station, drives to its
 house, stands there ``delivery_time`` seconds, reports the drop-off and drives back; the
 next leg starts when the delivery service (DS) says the AGV is available again. In ticks of
-``STEP`` = 0.1 s, with the one-step links of the composition (apds_ros2/system/offline.py):
+``STEP`` = 0.1 s, with the one-step links of the composition (apds_ros2/system/composition.py):
 
     sigma_i  = max(j_{i-1} + 1, r_i)       the SS selects: it hears *available* (said by the
                                            DS at tick j_{i-1}; j_0 = 0) one tick later, or
@@ -35,42 +35,29 @@ houses (a leg does not depend on the package's deadline, and on its delivery tim
 shift; idle time at the station changes nothing). It reproduces the simulator's drop-offs to
 the tick (``verify``) at the cost of ~0.3 s per new leg.
 
-``Composition`` is run_offline's loop as a resumable object, with a pluggable scheduling
-service (``FixedOrderScheduler`` replays a given order) and records of what the machines said.
-Run ``python -m apds_ros2.analysis.service --help`` for the calibration and the verification.
+Both step the one composition (apds_ros2/system/composition.py), the PoseModel with the
+controller of its options; ``FixedOrderScheduler`` is the SS that replays a given order.
+The calibration and the verification: ``python -m apds_ros2.analysis.calibration --help``
+(apds_ros2/analysis/calibration.py; ``python -m apds_ros2.analysis.service`` runs it too).
 """
 
 from __future__ import annotations
 
-import argparse
-import copy
 import math
-import multiprocessing
-import random
 import statistics
-import sys
 from collections.abc import Callable, Hashable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
 from apds_ros2 import constants as c
-from apds_ros2.agv import machine as agv
-from apds_ros2.delivery import machine as ds
-from apds_ros2.ecs.scenario import (
-    DEFAULT_SCENARIO,
-    Scenario,
-    ScenarioRunner,
-    check_against_track,
-    load_scenario,
-    parse_scenario,
-)
-from apds_ros2.ecs.world import FROM_SCENARIO, World
+from apds_ros2.ecs.scenario import Scenario
 from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsOutputs
 from apds_ros2.scheduler.policies import HeapOrder
-from apds_ros2.system.offline import OfflineOptions, run_offline
-from apds_ros2.track.geometry import CCW, CW, Track, default_track, load_track
+from apds_ros2.system.composition import Composition, OfflineOptions, scenario_of
+from apds_ros2.system.offline import run_offline
+from apds_ros2.track.geometry import CCW, CW, Track
 
 STEP = c.CONTROL_PERIOD_S
 LAG_AVAILABLE = 2 * STEP     # s: DS says available -> a waiting package is picked up
@@ -104,15 +91,6 @@ class Job:
     delivery_time: float
 
 
-def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
-    """A Scenario from a path, a parsed mapping, a Scenario, or '' for Table 1."""
-    if isinstance(spec, Scenario):
-        return spec
-    if isinstance(spec, dict):
-        return parse_scenario(spec, source='<model>', name=str(spec.get('name', 'model')))
-    return load_scenario(spec or DEFAULT_SCENARIO)
-
-
 def jobs_from_scenario(spec: str | Path | dict | Scenario) -> tuple[Job, ...]:
     """The scenario's requests as jobs, with the ids the ECS will give them (it numbers them
     in the order it applies them: by time, ties in file order)."""
@@ -137,7 +115,7 @@ def simulated_order(results: dict[str, Any]) -> tuple[int, ...]:
     return tuple(p['id'] for p in sorted(picked, key=lambda p: (p['picked_up'], p['id'])))
 
 
-# --- the composition as an object -------------------------------------------------------------
+# --- the fixed-order SS -------------------------------------------------------------------------
 @dataclass
 class FixedOrderScheduler(SchedulerMachine):
     """The SS with a fixed order: it selects only the next package of ``sequence`` (waiting for
@@ -177,134 +155,6 @@ def fixed_order(sequence: Sequence[int]) -> Callable[[str], SchedulerMachine]:
     """A scheduler factory for ``Composition``: both SS machines replay ``sequence``."""
     seq = tuple(sequence)
     return lambda algorithm: FixedOrderScheduler(algorithm, sequence=seq)
-
-
-class Composition:
-    """run_offline's loop (apds_ros2/system/offline.py, same links, same order of reactions) as an
-    object that can be stepped, copied, fed extra requests, and given another SS; it records
-    the SS's selections, the DS's commands and availability, and the AGV's modes.
-    test/analysis/test_optimal.py checks that it reproduces run_offline byte for byte."""
-
-    def __init__(self, options: OfflineOptions | None = None, track: Track | None = None,
-                 scheduler: Callable[[str], SchedulerMachine] | None = None) -> None:
-        o = self.options = options or OfflineOptions()
-        self.track = track or (load_track(o.track_file) if o.track_file else default_track())
-        self.scenario = scenario_of(o.scenario)
-        check_against_track(self.scenario, self.track)
-        self.world = World(self.track, algorithm=o.algorithm or self.scenario.algorithm,
-                           substeps=o.substeps, off_track_limit=o.off_track_limit,
-                           pose=self.scenario.start)
-        self.runner = ScenarioRunner(self.scenario, self.world)
-        self.request_every = max(1, round(o.request_period / o.step))
-        make = scheduler or SchedulerMachine
-        self.machines = {alg: make(alg) for alg in c.ALGORITHMS}
-        self.active = o.initial_ss
-        self.agv_state, self.ds_state = agv.initial_state(), ds.DsState()
-        self.sent_version, self.sent_algorithm = -1, None
-        self.velocity: agv.AgvOutputs | None = None
-        self.pickup: int | None = None
-        self.delivered: int | None = None
-        self.cmd_event: str | None = None
-        self.selection: Package | None = None
-        self.available: bool | None = None
-        self.end: dict[str, Any] | None = None
-        self.k = 0
-        self.inject: list[tuple[int, float, float]] = []   # (house, delivery_time, deadline)
-        self.selections: list[tuple[int, int]] = []        # (tick, id)
-        self.commands: list[tuple[int, str, int, int]] = []  # (tick, action, direction, id)
-        self.available_ticks: list[int] = []               # ticks the DS said available
-        self.modes: list[str] | None = None                # AGV mode per tick, if wanted
-
-    def copy(self) -> Composition:
-        """An independent copy (the track, read-only, is shared)."""
-        return copy.deepcopy(self, {id(self.track): self.track})
-
-    def forget(self) -> None:
-        """Drop the world's trace and events and the records (the model has no use for them,
-        and they would make every copy dearer)."""
-        self.world.trace.clear()
-        self.world.events.clear()
-        self.world.drain_events()
-        self.selections.clear()
-        self.commands.clear()
-        self.available_ticks.clear()
-
-    def step(self, max_steps: int | None = None) -> bool:
-        """Step k of the loop; False once the run has ended (``end`` says why)."""
-        o, w, k = self.options, self.world, self.k
-        t = k * o.step
-        if self.velocity is not None:
-            w.set_velocity(self.velocity.x_velocity, self.velocity.y_velocity,
-                           self.velocity.angular_velocity)
-        if self.delivered is not None:
-            w.deliver(self.delivered)
-        if self.pickup is not None:
-            w.pickup(self.pickup)
-        if k > 0:
-            w.advance(o.step, now=t)
-        self.runner.apply_due(t)
-        for house, delivery_time, deadline in self.inject:
-            decision = w.add_request(house, delivery_time, deadline, topic='',
-                                     source=FROM_SCENARIO)
-            if not decision.accepted:
-                raise ValueError(f'the ECS refused an injected request: {decision.reason}')
-        self.inject.clear()
-        reason = self.runner.ended(t)
-        queue = None
-        if w.queue_version != self.sent_version or k % self.request_every == 0:
-            self.sent_version = w.queue_version
-            queue = [p.as_package() for p in w.queue]
-        switch_to = None
-        if w.algorithm != self.sent_algorithm:
-            self.sent_algorithm = w.algorithm
-            switch_to = w.algorithm
-        if reason is not None:
-            self.end = {'reason': reason, 'time': t}
-            return False
-        if max_steps is not None and k >= max_steps:
-            self.end = {'reason': f'max_steps {max_steps}', 'time': t}
-            return False
-
-        self.agv_state, self.velocity = agv.react(self.agv_state, agv.AgvInputs(
-            t=t, x=w.x, y=w.y, theta=w.theta, e=w.e,
-            start=self.cmd_event == 'start', stop=self.cmd_event == 'stop',
-            turn_around=self.cmd_event == 'turn_around'), o.agv)
-        ss = self.machines[self.active]
-        ss_out = ss.react(SsInputs(t=t, queue=queue, available=self.available))
-        self.ds_state, ds_out = ds.react(self.ds_state, ds.DsInputs(
-            t=t, x=w.x, y=w.y, theta=w.theta, selection=self.selection,
-            queue_ids=None if queue is None else frozenset(p.id for p in queue)),
-            self.track, o.ds)
-        if switch_to is not None and switch_to != self.active:
-            self.machines[switch_to].load(ss.snapshot())
-            self.active = switch_to
-        self.selection = ss_out.selected
-        self.pickup = ds_out.pickup
-        self.delivered = None if ds_out.delivered is None else ds_out.delivered[0]
-        self.available = ds_out.available
-        self.cmd_event = None if ds_out.cmd is None else ds_out.cmd.action.value
-        if ss_out.selected is not None:
-            self.selections.append((k, ss_out.selected.id))
-        if ds_out.cmd is not None:
-            self.commands.append((k, ds_out.cmd.action.value, ds_out.cmd.direction,
-                                  ds_out.cmd.package_id))
-        if ds_out.available:
-            self.available_ticks.append(k)
-        if self.modes is not None:
-            self.modes.append(self.agv_state.mode.value)
-        self.k += 1
-        return True
-
-    def run(self, max_steps: int | None = None) -> dict[str, Any]:
-        while self.step(max_steps):
-            pass
-        return self.results()
-
-    def results(self) -> dict[str, Any]:
-        """What run_offline returns."""
-        return {**self.world.results(), 'scenario': self.scenario.name,
-                'track': self.track.name, 'mode': 'lockstep', 'step': self.options.step,
-                'steps': self.k + 1, 'end': self.end}
 
 
 def simulate_order(order: Sequence[int], options: OfflineOptions | None = None,
@@ -491,11 +341,10 @@ class PoseModel:
     def __init__(self, options: OfflineOptions | None = None, track: Track | None = None,
                  name: str = 'pose') -> None:
         o = options or OfflineOptions()
-        base = OfflineOptions(scenario={'name': 'pose-model', 'algorithm': c.FCFS,
-                                        'end': {'all_delivered': False, 'max_time': 1e6}},
-                              track_file=o.track_file, agv=o.agv, ds=o.ds, step=o.step,
-                              substeps=o.substeps, request_period=o.request_period,
-                              off_track_limit=o.off_track_limit, initial_ss=o.initial_ss)
+        # The options' AGV, controller, DS and ECS settings; an empty workload of its own.
+        base = replace(o, scenario={'name': 'pose-model', 'algorithm': c.FCFS,
+                                    'end': {'all_delivered': False, 'max_time': 1e6}},
+                       algorithm='')
         if abs(o.step - STEP) > 1e-12:
             raise ValueError('the model counts in ticks of the course step, 0.1 s')
         comp = Composition(base, track)
@@ -504,6 +353,7 @@ class PoseModel:
         comp.forget()
         self.track = comp.track
         self.name = name
+        self.controller = comp.controller.name   # the legs are this controller's
         self._nodes: dict[tuple[int, ...], _Node] = {(): _Node(comp)}
         self.legs_run = 0
 
@@ -558,118 +408,6 @@ class PoseModel:
         return travel + 2 * STEP, travel
 
 
-# --- calibration ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LegRecord:
-    """One leg of a simulated run, from the records of the ECS and the composition."""
-
-    id: int
-    side: int             # START, or the way the AGV came back to the station before
-    house: int
-    way: int              # the way the DS went to the house
-    turned_out: bool      # it turned around at the station first
-    out: float            # pickup -> standing at the house
-    back_way: int | None  # the way it came back
-    turned_back: bool | None
-    back: float | None    # drop-off -> available (None after the last leg of a run)
-    pickup_lag: float     # pickup - max(available, arrival) as the links predict it
-    waited: bool          # the package was there before the AGV was available
-
-
-def leg_records(comp: Composition) -> list[LegRecord]:
-    """Read each leg of a finished Composition run."""
-    packages = comp.world.packages
-    picked = sorted((p for p in packages.values() if p.picked_up is not None),
-                    key=lambda p: p.picked_up)
-    out_cmds = {pid: (action, way) for _, action, way, pid in comp.commands if pid != 0
-                and action != 'stop'}
-    returns = [(k, action, way) for k, action, way, pid in comp.commands
-               if pid == 0 and action != 'stop']
-    avail = sorted(comp.available_ticks)
-    records, side, last_avail = [], START, 0
-    for p in picked:
-        action, way = out_cmds[p.id]
-        drop_k = round(p.dropped_off / STEP)
-        ret = next(((k, a, w) for k, a, w in returns if k >= drop_k), None)
-        back_k = next((k for k in avail if k > drop_k), None)
-        waited = tick_of(p.arrival) <= last_avail + 1
-        expected = max(last_avail * STEP + LAG_AVAILABLE, p.arrival + LAG_ARRIVAL)
-        records.append(LegRecord(
-            id=p.id, side=side, house=p.house, way=way, turned_out=action == 'turn_around',
-            out=_q(p.dropped_off - wait_ticks(p.delivery_time) * STEP - p.picked_up),
-            back_way=None if ret is None else ret[2],
-            turned_back=None if ret is None else ret[1] == 'turn_around',
-            back=None if back_k is None else _q(back_k * STEP - p.dropped_off),
-            pickup_lag=_q(p.picked_up - expected), waited=waited))
-        if ret is not None:
-            side = ret[2]
-        if back_k is not None:
-            last_avail = back_k
-    return records
-
-
-def calibration_scenario(seed: int, packages: int = 8,
-                         houses: Sequence[int] = (1, 2, 3)) -> dict[str, Any]:
-    """Packages all released at t = 0: uniform houses, delivery times 1..6 s."""
-    rng = random.Random(seed)
-    return {'name': f'calibration-{seed}', 'algorithm': c.FCFS,
-            'end': {'all_delivered': True, 'max_time': 20_000},
-            'requests': [{'at': 0, 'house': rng.choice(list(houses)),
-                          'delivery_time': rng.randint(1, 6), 'deadline': 1000}
-                         for _ in range(packages)]}
-
-
-def _calibration_run(args: tuple[int, int]) -> list[LegRecord]:
-    seed, packages = args
-    comp = Composition(OfflineOptions(scenario=calibration_scenario(seed, packages)))
-    comp.run()
-    return leg_records(comp)
-
-
-def calibrate(runs: int = 24, packages: int = 8, seed: int = 1000,
-              jobs: int = 1) -> tuple[TableModel, dict[str, Any]]:
-    """The table model from ``runs`` seeded calibration runs; also per-key statistics."""
-    work = [(seed + i, packages) for i in range(runs)]
-    if jobs > 1:
-        with multiprocessing.get_context('fork').Pool(jobs) as pool:
-            batches = pool.map(_calibration_run, work)
-    else:
-        batches = [_calibration_run(w) for w in work]
-    records = [r for batch in batches for r in batch]
-    outs: dict[tuple[int, int], list[float]] = {}
-    backs: dict[tuple[int, int], list[float]] = {}
-    ways: dict[tuple[int, int], set[int]] = {}
-    rets: dict[tuple[int, int], set[int]] = {}
-    for r in records:
-        outs.setdefault((r.side, r.house), []).append(r.out)
-        ways.setdefault((r.side, r.house), set()).add(r.way)
-        if r.back is not None:
-            backs.setdefault((r.way, r.house), []).append(r.back)
-            rets.setdefault((r.way, r.house), set()).add(r.back_way)
-
-    def stats(values: list[float]) -> dict[str, float]:
-        return {'n': len(values), 'mean': round(statistics.fmean(values), 2),
-                'sd': round(statistics.pstdev(values), 2), 'min': min(values),
-                'max': max(values)}
-
-    ambiguous = {k: sorted(v) for k, v in {**ways, **rets}.items() if len(v) > 1}
-    model = TableModel(out={k: stats(v)['mean'] for k, v in sorted(outs.items())},
-                       back={k: stats(v)['mean'] for k, v in sorted(backs.items())},
-                       direction={k: min(v) for k, v in sorted(ways.items())},
-                       return_direction={k: min(v) for k, v in sorted(rets.items())})
-    lags = sorted({r.pickup_lag for r in records})
-    info = {'legs': len(records), 'runs': runs, 'packages': packages, 'seed': seed,
-            'out': {k: stats(v) for k, v in sorted(outs.items())},
-            'back': {k: stats(v) for k, v in sorted(backs.items())},
-            'turned_out': {k: sorted({r.turned_out for r in records
-                                      if (r.side, r.house) == k}) for k in sorted(outs)},
-            'turned_back': {k: sorted({r.turned_back for r in records
-                                       if (r.way, r.house) == k and r.back is not None})
-                            for k in sorted(backs)},
-            'ambiguous_directions': ambiguous, 'pickup_lag_residuals': lags}
-    return model, info
-
-
 # --- verification --------------------------------------------------------------------------
 def residuals(model: ServiceModel, results: dict[str, Any]) -> dict[str, Any]:
     """A run's order replayed through ``model``: predicted minus simulated times."""
@@ -700,74 +438,10 @@ def table1_results(options: OfflineOptions | None = None) -> dict[str, dict[str,
             for alg in c.ALGORITHMS}
 
 
-# --- command line ----------------------------------------------------------------------------
-def _fmt_key(key: tuple[int, int]) -> str:
-    return f'{SIDE_NAMES[key[0]]:>5} h{key[1]}'
-
-
-def main(argv: Sequence[str] | None = None, prog: str = 'python -m apds_ros2.analysis.service'
-         ) -> int:
-    """``calibrate`` prints the table model's constants; ``verify`` replays Table 1."""
-    p = argparse.ArgumentParser(prog=prog, description=(
-        'The service-time model of docs/scheduling.md. "calibrate" runs seeded FCFS runs '
-        'of packages released at t = 0 and prints the per-(side, house) means that '
-        'CALIBRATED_* hold; "verify" replays the FCFS and EDF orders of Table 1 through the '
-        'table and the exact (pose) model and prints predicted minus simulated drop-offs.'))
-    p.add_argument('what', choices=('calibrate', 'verify'))
-    p.add_argument('--runs', type=int, default=24, help='calibration runs (default 24)')
-    p.add_argument('--packages', type=int, default=8, help='packages per run (default 8)')
-    p.add_argument('--seed', type=int, default=1000, help='first calibration seed (1000)')
-    p.add_argument('--jobs', type=int, default=2, help='processes (default 2)')
-    args = p.parse_args(argv)
-    if args.what == 'calibrate':
-        model, info = calibrate(args.runs, args.packages, args.seed, args.jobs)
-        print(f'{info["legs"]} legs from {args.runs} runs x {args.packages} packages '
-              f'(seeds {args.seed}..{args.seed + args.runs - 1})')
-        print('out: pickup -> standing at the house, by (side, house)')
-        for k, s in info['out'].items():
-            print(f'  {_fmt_key(k)}: way {SIDE_NAMES[model.direction[k]]:>3}, turned '
-                  f'{info["turned_out"][k]}, n {s["n"]:3d}  mean {s["mean"]:6.2f}  '
-                  f'sd {s["sd"]:5.2f}  min {s["min"]:6.1f}  max {s["max"]:6.1f}')
-        print('back: drop-off -> available, by (way to the house, house)')
-        for k, s in info['back'].items():
-            print(f'  {_fmt_key(k)}: back {SIDE_NAMES[model.return_direction[k]]:>3}, turned '
-                  f'{info["turned_back"][k]}, n {s["n"]:3d}  mean {s["mean"]:6.2f}  '
-                  f'sd {s["sd"]:5.2f}  min {s["min"]:6.1f}  max {s["max"]:6.1f}')
-        print(f'directions seen both ways: {info["ambiguous_directions"] or "none"}')
-        print(f'pickup lag residuals (pickup - max(available + {LAG_AVAILABLE:g}, '
-              f'arrival + {LAG_ARRIVAL:g})): {info["pickup_lag_residuals"]}')
-        names = {START: 'START', CCW: 'CCW', CW: 'CW'}
-        print('CALIBRATED_OUT =', {f'({names[a]}, {h})': v for (a, h), v in model.out.items()})
-        print('CALIBRATED_BACK =', {f'({names[a]}, {h})': v for (a, h), v in model.back.items()})
-        return 0
-    by_alg = table1_results()
-    table = calibrated_model()
-    for alg in by_alg:
-        comp = Composition(OfflineOptions(algorithm=alg))
-        comp.run()
-        print(f'Table 1 {alg}, the legs as simulated (table model in brackets):')
-        for r in leg_records(comp):
-            back = '' if r.back is None else (
-                f'  back {r.back:5.1f} ({table.back[(r.way, r.house)]:5.1f}) '
-                f'{SIDE_NAMES[r.back_way]}{" after a turn-around" if r.turned_back else ""}')
-            print(f'  id {r.id} house {r.house} from {SIDE_NAMES[r.side]:>5}: out {r.out:5.1f} '
-                  f'({table.out[(r.side, r.house)]:5.1f}) {SIDE_NAMES[r.way]}'
-                  f'{" after a turn-around" if r.turned_out else ""}{back}')
-    for model in (table, PoseModel()):
-        for alg, results in by_alg.items():
-            r = residuals(model, results)
-            print(f'{model.name} model, Table 1 {alg} order {r["order"]}:')
-            for row in r['packages']:
-                print(f'  id {row["id"]} house {row["house"]}: drop predicted '
-                      f'{row["drop_predicted"]:7.1f}  simulated {row["drop_simulated"]:7.1f}'
-                      f'  residual {row["drop_residual"]:+6.1f}')
-            print(f'  max |residual| {r["max_abs_drop_residual"]:.1f} s; max lateness '
-                  f'{r["max_lateness_predicted"]:.1f} predicted, '
-                  f'{r["max_lateness_simulated"]:.1f} simulated; makespan '
-                  f'{r["makespan_predicted"]:.1f} predicted, {r["makespan_simulated"]:.1f} '
-                  'simulated')
-    return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    import sys
+
+    from apds_ros2.analysis.calibration import main
+    sys.exit(main(prog='python -m apds_ros2.analysis.service'))

@@ -14,8 +14,9 @@ At the end every package is delivered, once.
     ./apds soak --ros --packages 60             # the real ROS graph, lockstep
     ./apds soak --ros --packages 60 --kill-every 300 --switch-every 50
 
-Offline, the soak runs ``apds_ros2.system.offline.run_offline`` (the same World and machines the
-nodes run, wired as the lockstep graph) with an audited World. Over ROS, an auditor node
+Offline, the soak runs the pure composition (``apds_ros2.system.composition``, what
+``run_offline`` runs: the same World and machines the nodes run, wired as the lockstep graph)
+with an audited World passed in. Over ROS, an auditor node
 takes part in the lockstep barrier and audits at every tick what the simulator published up
 to it (/ecs/events, /request); ``--kill-every`` crashes an APDS node in turn (agv, the
 active SS, the idle SS, ds) every so many simulated seconds, and the lifecycle manager must
@@ -25,12 +26,11 @@ bring it back. Exit status 0 when every audit held and every package was deliver
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import random
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,7 +140,6 @@ class _AuditedWorld(w.World):
         self.audit = Audit()
         self._seen_events = 0
         self._seen_version = -1
-        _AuditedWorld.last = self
 
     def advance(self, dt: float, now: float | None = None) -> None:
         super().advance(dt, now)
@@ -158,29 +157,20 @@ class _AuditedWorld(w.World):
             a.check((p.id for p in self.queue), self.carried)
 
 
-@contextlib.contextmanager
-def _audited_offline() -> Iterator[None]:
-    import apds_ros2.system.offline as offline
-    plain = offline.World
-    offline.World = _AuditedWorld
-    try:
-        yield
-    finally:
-        offline.World = plain
-
-
 def soak_offline(packages: int, seed: int = 1, mean_gap: float = 60.0,
                  switch_every: float = 0.0, controller: str = 'spec',
                  substeps: int = 1) -> dict[str, Any]:
-    """The soak on ``run_offline``. ``substeps`` only changes how finely e(t) is judged (the
-    end point of a step does not depend on it), so 1 is the default here, for speed."""
-    from apds_ros2.system.offline import OfflineOptions, run_offline
+    """The soak on the pure composition (what ``run_offline`` runs), its World audited.
+    ``substeps`` only changes how finely e(t) is judged (the end point of a step does not
+    depend on it), so 1 is the default here, for speed."""
+    from apds_ros2.system.composition import Composition, OfflineOptions
     scenario = make_scenario(packages, seed, mean_gap, switch_every)
     t0 = time.monotonic()
-    with _audited_offline():
-        results = run_offline(OfflineOptions(scenario=scenario, controller=controller,
-                                             substeps=substeps))
-    world = _AuditedWorld.last
+    comp = Composition(OfflineOptions(scenario=scenario, controller=controller,
+                                      substeps=substeps), world=_AuditedWorld)
+    results = comp.run()
+    world = comp.world
+    assert isinstance(world, _AuditedWorld)
     world.books()
     return _summary('offline', world.audit, packages, results, time.monotonic() - t0,
                     len(scenario['switches']))

@@ -14,6 +14,7 @@ from apds_ros2.analysis import epsilon as eps
 from apds_ros2.analysis import experiment as ex
 from apds_ros2.analysis import optimal as op
 from apds_ros2.analysis import service as sv
+from apds_ros2.system.composition import Composition
 from apds_ros2.system.offline import OfflineOptions, run_offline
 
 TINY = ex.Settings(workloads=3, packages=4, seed=5, model='table')
@@ -123,7 +124,7 @@ def test_without_hysteresis_noise_makes_the_machine_chatter(drives):
 
 
 def test_modes_read_back_from_the_trace_are_the_agvs():
-    comp = sv.Composition(OfflineOptions(scenario={
+    comp = Composition(OfflineOptions(scenario={
         'name': 'one', 'end': {'all_delivered': True, 'max_time': 500},
         'requests': [{'at': 1, 'delivery_time': 2, 'house': 3, 'deadline': 100}]}))
     comp.modes = []

@@ -1,7 +1,8 @@
 """The service model (apds_ros2/analysis/service.py) and the optimum (optimal.py): the
-composition object against run_offline, the one-step links, both models against the
-simulated Table 1, branch and bound against brute force, never worse than FCFS/EDF, and
-Jackson's rule where the model meets its assumptions."""
+one composition (apds_ros2/system/composition.py) against run_offline, the one-step links,
+both models against the simulated Table 1, the exact model and the optimum with the tracker,
+branch and bound against brute force, never worse than FCFS/EDF, and Jackson's rule where the
+model meets its assumptions."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import random
 import pytest
 
 from apds_ros2 import constants as c
+from apds_ros2.analysis import calibration as cal
 from apds_ros2.analysis import optimal as op
 from apds_ros2.analysis import service as sv
+from apds_ros2.ecs.world import results_json
 from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import SsInputs
+from apds_ros2.system.composition import Composition
 from apds_ros2.system.offline import OfflineOptions, results_equal, run_offline
 from apds_ros2.track.geometry import CCW, CW
 
@@ -29,10 +33,10 @@ def table1() -> dict[str, dict]:
 
 
 @pytest.fixture(scope='module')
-def table1_compositions() -> dict[str, sv.Composition]:
+def table1_compositions() -> dict[str, Composition]:
     comps = {}
     for alg in c.ALGORITHMS:
-        comp = sv.Composition(OfflineOptions(algorithm=alg))
+        comp = Composition(OfflineOptions(algorithm=alg))
         comp.run()
         comps[alg] = comp
     return comps
@@ -58,12 +62,13 @@ def same_objective(a: op.Solution, b: op.Solution) -> bool:
 def test_composition_reproduces_run_offline(table1, table1_compositions):
     for alg in c.ALGORITHMS:
         assert results_equal(table1_compositions[alg].results(), table1[alg]), alg
+        assert results_json(table1_compositions[alg].results()) == results_json(table1[alg])
 
 
 def test_leg_records_show_the_one_step_links_and_the_calibrated_directions(
         table1_compositions):
     for comp in table1_compositions.values():
-        records = sv.leg_records(comp)
+        records = cal.leg_records(comp)
         assert len(records) == 8
         for r in records:
             assert r.pickup_lag == 0.0          # pickup = max(avail + 0.2, arrival + 0.1)
@@ -114,6 +119,50 @@ def test_pose_model_reproduces_table1(table1):
         for row in r['packages']:
             assert abs(row['pickup_predicted'] - row['pickup_simulated']) <= 1e-6
     assert model.legs_run == 14   # FCFS: 8 legs; EDF shares its first two houses (3, 2)
+
+
+# --- the tracker: the exact model and the optimum take the options' controller -------------
+TRACKER = OfflineOptions(controller='tracker')
+
+
+def test_pose_model_with_the_tracker_has_the_trackers_legs():
+    """The tracker's legs are not the spec AGV's (it drives the centreline, much faster): its
+    exact model reproduces the tracker's Table 1 runs to the tick, the spec's misses by
+    minutes, and a fixed-order replay under the tracker options is the tracker's run."""
+    runs = sv.table1_results(TRACKER)
+    tracker, spec = sv.PoseModel(TRACKER), sv.PoseModel()
+    assert (tracker.controller, spec.controller) == ('tracker', 'spec')
+    for alg in c.ALGORITHMS:
+        r = sv.residuals(tracker, runs[alg])
+        assert r['max_abs_drop_residual'] <= POSE_TOLERANCE_S, (alg, r)
+        assert abs(r['makespan_predicted'] - r['makespan_simulated']) <= 1e-6
+        assert sv.residuals(spec, runs[alg])['max_abs_drop_residual'] > 60.0, alg
+    first = sv.Job(1, 3, 0.0, 100.0, 1.0)
+    assert tracker.leg((), first, 0.0)[0] != spec.leg((), first, 0.0)[0]
+    edf = runs[c.EDF]
+    replay = sv.simulate_order(sv.simulated_order(edf),
+                               OfflineOptions(algorithm=c.FCFS, controller='tracker'))
+    assert ({p['id']: p['dropped_off'] for p in replay['packages']}
+            == {p['id']: p['dropped_off'] for p in edf['packages']})
+
+
+def test_the_trackers_optimum_is_computed_and_replayed_with_the_tracker():
+    """What ``./apds demo --controller tracker`` reports (report.build.optimal_comparison ->
+    compare with the run's options): every schedule's prediction on the exact model is
+    what its replay under the tracker gives."""
+    scenario = {'name': 'three', 'end': {'all_delivered': True, 'max_time': 2000},
+                'requests': [{'at': 0, 'house': 1, 'delivery_time': 2, 'deadline': 150},
+                             {'at': 5, 'house': 3, 'delivery_time': 1, 'deadline': 60},
+                             {'at': 10, 'house': 2, 'delivery_time': 3, 'deadline': 90}]}
+    options = OfflineOptions(scenario=scenario, controller='tracker')
+    runs = {alg: run_offline(OfflineOptions(scenario=scenario, controller='tracker',
+                                            algorithm=alg)) for alg in c.ALGORITHMS}
+    result = op.compare(runs, options=options)
+    for name in (c.FCFS, c.EDF, op.OPTIMAL):
+        predicted, simulated = result[name]['predicted'], result[name]['simulated']
+        for metric in ('max_lateness', 'makespan'):
+            assert abs(predicted[metric] - simulated[metric]) <= 1e-6, (name, result[name])
+    assert result[op.OPTIMAL]['simulated']['max_lateness'] < runs[c.FCFS]['max_lateness']
 
 
 def test_table_model_reproduces_table1_within_its_tolerance(table1):
