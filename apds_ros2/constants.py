@@ -49,6 +49,14 @@ FCFS: Final = 'FCFS'
 EDF: Final = 'EDF'
 ALGORITHMS: Final = (FCFS, EDF)
 
+# --- How a run is run: the choices every runner and command line offers ------------------
+LOCKSTEP: Final = 'lockstep'                # as fast as the graph answers, deterministic
+REALTIME: Final = 'realtime'                # paced at a real-time factor
+MODES: Final = (LOCKSTEP, REALTIME)
+EVENTS_EXECUTOR: Final = 'events'           # rclpy.experimental.EventsExecutor (default)
+SINGLE_EXECUTOR: Final = 'single'           # rclpy SingleThreadedExecutor
+EXECUTORS: Final = (EVENTS_EXECUTOR, SINGLE_EXECUTOR)
+
 # --- Nodes --------------------------------------------------------------------------------
 AGV_NODE: Final = 'agv'
 SS_FCFS_NODE: Final = 'ss_fcfs'

@@ -15,10 +15,13 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.task import Future
+
+from apds_ros2 import constants as c
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -61,7 +64,7 @@ def guarded(method: Transition) -> Transition:
     return wrapper
 
 
-EXECUTOR_ENV = 'APDS_EXECUTOR'   # 'events' (default) or 'single'
+EXECUTOR_ENV = 'APDS_EXECUTOR'   # one of constants.EXECUTORS; 'events' by default
 
 
 def destroy_node(node: Node) -> None:
@@ -74,31 +77,35 @@ def destroy_node(node: Node) -> None:
         machine.destroy_when_not_in_use()
 
 
-def make_executor(kind: str | None = None) -> Any:
-    """The executor the project uses: rclpy.experimental.EventsExecutor, ~4x faster than
-    SingleThreadedExecutor here (bench/), or the latter with kind 'single'."""
-    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
-    if kind == 'single':
-        return SingleThreadedExecutor()
-    if kind != 'events':
-        raise ValueError(f"{EXECUTOR_ENV} must be 'events' or 'single', not {kind!r}")
+def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
+    """The one place an executor is made: rclpy.experimental.EventsExecutor, ~4x faster than
+    SingleThreadedExecutor here (bench/), or the latter with kind 'single'; ``kind`` None
+    takes $APDS_EXECUTOR (how a supervisor chooses for the processes it starts)."""
+    kind = kind or os.environ.get(EXECUTOR_ENV, c.EVENTS_EXECUTOR)
+    if kind == c.SINGLE_EXECUTOR:
+        return SingleThreadedExecutor(context=context)
+    if kind != c.EVENTS_EXECUTOR:
+        raise ValueError(f'executor must be one of {c.EXECUTORS}, not {kind!r}')
     from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
-    """The standard main(): init, spin one node, always destroy it, quiet on Ctrl-C."""
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
+             spin_period: float = 1.0) -> None:
+    """The standard main(): init, spin one node, always destroy it, quiet on Ctrl-C.
+
+    Not executor.spin(): rclpy 7.1's EventsExecutor.spin() fires no timer. Spinning until a
+    future that never completes, ``spin_period`` wall s at a time, does, and ends on Ctrl-C
+    (the context shuts down)."""
     rclpy.init(args=args)
     node = None
     try:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        # Not executor.spin(): rclpy 7.1's EventsExecutor.spin() fires no timer. Spinning
-        # until a future that never completes, a second at a time, does, and ends on Ctrl-C.
         never = Future()
         while rclpy.ok():
-            executor.spin_until_future_complete(never, timeout_sec=1.0)
+            executor.spin_until_future_complete(never, timeout_sec=spin_period)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -75,10 +75,11 @@ def probe_process(out: str) -> int:
     import json
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from std_msgs.msg import Float64
 
+    from apds_ros2.node_support import make_executor
     from apds_ros2.qos import qos_for
     rclpy.init()
     node = Node('bench_latency_probe')
@@ -93,7 +94,7 @@ def probe_process(out: str) -> int:
             Float64, topic, lambda msg, info, topic=topic: commands.append(
                 (topic, int(info['source_timestamp']), int(info['received_timestamp']))),
             qos_for(topic))
-    executor = SingleThreadedExecutor()
+    executor = make_executor(c.SINGLE_EXECUTOR)
     executor.add_node(node)
     Path(out + '.ready').write_text('')
     try:
@@ -258,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--sim-seconds', type=float, default=0.0,
                    help='stop after this many sim seconds (default: Table 1 to its end)')
     p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR)
-    p.add_argument('--executor', choices=('events', 'single'), default='events')
+    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR)
     p.add_argument('--no-probe', action='store_true', help='without the DDS probe process')
     p.add_argument('--probe-process', default='', help=argparse_hidden())
     args = p.parse_args(argv)

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
@@ -36,6 +35,7 @@ from apds_ros2 import constants as c
 from apds_ros2.ecs.node import EcsSimNode
 from apds_ros2.ecs.scenario import SCENARIO_DIR
 from apds_ros2.ecs.synthetic import write_course_like_track
+from apds_ros2.node_support import make_executor
 from apds_ros2.qos import qos_for
 from apds_ros2.track.geometry import DEFAULT_TRACK
 
@@ -67,7 +67,7 @@ def percentile(values: list[float], q: float) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--factor', type=float, default=c.COURSE_REAL_TIME_FACTOR)
-    parser.add_argument('--executor', choices=('single', 'events'), default='single')
+    parser.add_argument('--executor', choices=c.EXECUTORS, default=c.SINGLE_EXECUTOR)
     args = parser.parse_args()
     if 'ROS_DOMAIN_ID' not in os.environ:
         print('set ROS_DOMAIN_ID to a free DDS domain first (e.g. ROS_DOMAIN_ID=42)')
@@ -90,11 +90,7 @@ def main() -> int:
                 Parameter('scenario_file', value=str(SCENARIO)),
                 Parameter('track_file', value=track)])
             driver = TrivialDriver(ctx)
-            if args.executor == 'events':
-                from rclpy.experimental import EventsExecutor
-                executor = EventsExecutor(context=ctx)
-            else:
-                executor = SingleThreadedExecutor(context=ctx)
+            executor = make_executor(args.executor, ctx)
             executor.add_node(sim)
             executor.add_node(driver)
             started = time.perf_counter()

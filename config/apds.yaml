@@ -21,8 +21,8 @@ ds:
     max_reports: 5
 apds_lifecycle_manager:
   ros__parameters:
-    node_names: [agv, ss_fcfs, ss_edf, ds]
-    algorithm: FCFS           # the SS activated first; /algorithm switches at run time
+    # node_names: given by whoever starts the system, from apds_ros2/system/description.py
+    # (the SS activated first is the simulator's algorithm, heard on the latched /algorithm)
     autostart: true
     transition_timeout: 10.0  # wall s
     heartbeat_period: 1.0     # wall s

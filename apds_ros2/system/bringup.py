@@ -13,67 +13,32 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from apds_ros2 import constants as c
-from apds_ros2.node_support import destroy_node
+from apds_ros2.node_support import destroy_node, make_executor
+from apds_ros2.system import description as d
+from apds_ros2.system.description import RESPAWN_JOIN_SETTLE_S, SystemOptions, config_dir
 
-MODES = ('lockstep', 'realtime')
+__all__ = ['RESPAWN_JOIN_SETTLE_S', 'ApdsSystem', 'RunOptions', 'config_dir', 'run_once']
 KILL_GRACE_S = 0.2          # ApdsSystem.kill: wall s between removing a node and destroying it
-RESPAWN_JOIN_SETTLE_S = 0.5  # a respawned node's join_settle (docs/reliability.md)
-EXECUTORS = ('single', 'events')
-
-
-def config_dir() -> Path:
-    """config/ of the source tree when run from it, else the installed share folder."""
-    here = Path(__file__).resolve().parents[2] / 'config'
-    if here.is_dir():
-        return here
-    from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory('apds_ros2')) / 'config'
 
 
 @dataclass
-class RunOptions:
-    """How to run the system; every field is a command-line option of ./apds run."""
+class RunOptions(SystemOptions):
+    """How to run the system in one process; every field is a command-line option of
+    ./apds run."""
 
-    mode: str = 'lockstep'
-    scenario: str = ''                 # '' = Table 1
-    algorithm: str = ''                # '' = the scenario's
-    real_time_factor: float = 2.0
-    results_file: str = ''
     with_sim: bool = True
-    params_files: list[str] = field(default_factory=list)
-    executor: str = 'events'
-    timeout: float = 600.0             # wall s before giving up on a run
     respawn: bool = True               # the manager brings a lost APDS node back
-    agv_overrides: dict[str, Any] = field(default_factory=dict)
-    sim_overrides: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {MODES}')
-        if self.algorithm and self.algorithm not in c.ALGORITHMS:
-            raise ValueError(f'algorithm must be one of {c.ALGORITHMS}')
-        if self.executor not in EXECUTORS:
-            raise ValueError(f'executor must be one of {EXECUTORS}')
-
-    def ros_args(self) -> list[str]:
-        files = self.params_files or [str(config_dir() / 'apds.yaml'),
-                                      str(config_dir() / 'ecs_sim.yaml')]
-        args = ['--ros-args']
-        for f in files:
-            if Path(f).is_file():
-                args += ['--params-file', f]
-        return args
 
 
 def _params(values: dict[str, Any]) -> list[Parameter]:
@@ -121,53 +86,33 @@ class ApdsSystem:
     """The nodes of one run, in one context, spun by one executor."""
 
     def __init__(self, options: RunOptions, context: Context | None = None) -> None:
-        from apds_ros2.agv.node import AgvNode
-        from apds_ros2.delivery.node import DeliveryNode
-        from apds_ros2.manager.node import LifecycleManagerNode
-        from apds_ros2.scheduler.edf_node import EdfSchedulerNode
-        from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
-
         self.options = options
         self.context = context
-        lockstep = options.mode == 'lockstep'
-        common = {'context': context} if context is not None else {}
-        self.sim = None
-        if options.with_sim:
-            from apds_ros2.ecs.node import EcsSimNode
-            sim_params = {'mode': options.mode, 'real_time_factor': options.real_time_factor,
-                          'scenario_file': options.scenario, 'algorithm': options.algorithm,
-                          'results_file': options.results_file, **options.sim_overrides}
-            self.sim = EcsSimNode(parameter_overrides=_params(sim_params), **common)
-        ls = _params({'lockstep': lockstep})
-        manager_params = {'lockstep': lockstep}
-        if options.algorithm:
-            manager_params['algorithm'] = options.algorithm
-        # The APDS nodes the manager manages: attribute, class, parameter overrides.
-        self._kinds: dict[str, tuple[str, type[Node]]] = {
-            c.AGV_NODE: ('agv', AgvNode), c.SS_FCFS_NODE: ('ss_fcfs', FcfsSchedulerNode),
-            c.SS_EDF_NODE: ('ss_edf', EdfSchedulerNode), c.DS_NODE: ('ds', DeliveryNode)}
-        self.agv = AgvNode(parameter_overrides=ls + _params(options.agv_overrides), **common)
-        self.ss_fcfs = FcfsSchedulerNode(parameter_overrides=ls, **common)
-        self.ss_edf = EdfSchedulerNode(parameter_overrides=ls, **common)
-        self.ds = DeliveryNode(parameter_overrides=ls, **common)
+        self.sim: Node | None = None
         self._destroyed: list[Node] = []            # killed or replaced (ids are not unique)
         self.respawned: list[str] = []
         self._warned = False
-        self.manager = LifecycleManagerNode(parameter_overrides=_params(manager_params),
-                                            respawn=self.respawn if options.respawn else None,
-                                            **common)
-        if options.executor == 'events':
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor(context=context)
-        else:
-            self.executor = SingleThreadedExecutor(context=context)
+        # The description's nodes in bring-up order, each as ApdsSystem.<attribute>.
+        for spec in d.NODES:
+            if spec is d.SIM and not options.with_sim:
+                continue
+            extra = {}
+            if spec is d.MANAGER:
+                extra['respawn'] = self.respawn if options.respawn else None
+            setattr(self, spec.attribute, self._make(spec, d.parameters(spec, options), extra))
+        self.executor = make_executor(options.executor, context)
         for node in self.nodes:
             self.executor.add_node(node)
 
+    def _make(self, spec: d.NodeSpec, values: dict[str, Any],
+              extra: dict[str, Any] | None = None) -> Node:
+        common = {'context': self.context} if self.context is not None else {}
+        return spec.node_class()(parameter_overrides=_params(values), **common, **(extra or {}))
+
     @property
     def nodes(self) -> list[Node]:
-        apds = [self.agv, self.ss_fcfs, self.ss_edf, self.ds, self.manager]
-        return ([self.sim] if self.sim is not None else []) + apds
+        """The nodes now, in the description's order (the simulator only if there is one)."""
+        return [n for n in (getattr(self, s.attribute, None) for s in d.NODES) if n is not None]
 
     def run(self, progress: Callable[[ApdsSystem], None] | None = None,
             progress_period: float = 0.5) -> dict | None:
@@ -223,10 +168,10 @@ class ApdsSystem:
         manager manages) by a fresh one of its kind, with the old one's parameters, spun by
         this executor. The manager then configures it, loads its checkpoint and activates it.
         Late in a run this needs ``enable_late_joiners`` (docs/reliability.md)."""
-        if name not in self._kinds:
+        if name not in d.MANAGED_NAMES:
             return False
-        attr, kind = self._kinds[name]
-        old = getattr(self, attr)
+        spec = d.node(name)
+        old = getattr(self, spec.attribute)
         if not late_joiners_enabled() and not self._warned:
             self._warned = True
             old.get_logger().warning(
@@ -238,9 +183,8 @@ class ApdsSystem:
         if old in self.executor.get_nodes():         # lost without a crash: hung, say
             self.executor.remove_node(old)
         self._destroy(old)
-        common = {'context': self.context} if self.context is not None else {}
-        node = kind(parameter_overrides=_params(values), **common)
-        setattr(self, attr, node)
+        node = self._make(spec, values)
+        setattr(self, spec.attribute, node)
         self.executor.add_node(node)
         self.respawned.append(name)
         return True
@@ -252,9 +196,7 @@ class ApdsSystem:
 
     def node(self, name: str) -> Node:
         """The APDS node called ``name`` now (a respawned node replaces the old object)."""
-        if name == c.MANAGER_NODE:
-            return self.manager
-        return getattr(self, self._kinds[name][0])
+        return getattr(self, d.node(name).attribute)
 
     def _destroy(self, node: Node) -> None:
         if not any(n is node for n in self._destroyed):
@@ -284,17 +226,18 @@ def run_once(options: RunOptions, progress: Callable[[ApdsSystem], None] | None 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='apds_bringup', description=__doc__.split('\n\n')[0])
-    p.add_argument('--mode', choices=MODES, default='lockstep',
+    p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP,
                    help='lockstep: as fast as the graph answers, deterministic; '
                         'realtime: paced by --rtf')
-    p.add_argument('--rtf', type=float, default=2.0, help='real-time factor (realtime mode)')
+    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+                   help='real-time factor (realtime mode)')
     p.add_argument('--scenario', default='', help='scenario YAML (default: Table 1)')
     p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
                    help="initial algorithm (default: the scenario's)")
     p.add_argument('--results', default='', help='write the simulator results JSON here')
     p.add_argument('--no-sim', action='store_true',
                    help='APDS nodes only, for an external simulator (bridge or ./apds sim)')
-    p.add_argument('--executor', choices=EXECUTORS, default='events')
+    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR)
     p.add_argument('--params-file', action='append', default=[],
                    help='parameter YAML (repeatable; default config/apds.yaml, ecs_sim.yaml)')
     argv = list(sys.argv if argv is None else argv)

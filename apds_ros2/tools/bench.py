@@ -27,6 +27,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from apds_ros2 import constants as c
+
 ROOT = Path(__file__).resolve().parents[2]
 BENCH_DIR = ROOT / 'bench'
 DEFAULT_OUT = Path('out') / 'bench'
@@ -184,7 +186,7 @@ def bench_args(name: str, description: str, argv: Sequence[str] | None) -> argpa
 def _realtime(out: Path, quick: bool) -> int:
     cmd = './apds bench realtime'
     figures, runs = [], {}
-    for executor in ('events',) if quick else ('events', 'single'):
+    for executor in (c.EVENTS_EXECUTOR,) if quick else c.EXECUTORS:
         proc = subprocess.run([sys.executable, str(BENCH_DIR / BENCHES['realtime'][0]),
                                '--executor', executor], capture_output=True, text=True,
                               cwd=ROOT)

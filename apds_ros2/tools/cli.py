@@ -44,7 +44,7 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
         done = sum(p.dropped_off is not None for p in world.packages.values())
         total = max(len(world.packages), world.expected_scenario_requests)
         text = (f'[{label}] t={world.time:7.1f} s  delivered {done}/{total}'
-                f'  AGV {system.agv._state.mode.value:<11} DS {system.ds._state.phase.value}')
+                f'  AGV {system.agv.mode:<11} DS {system.ds.phase}')
         if text == last['text']:
             return
         last['text'] = text
@@ -58,20 +58,21 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
+    from apds_ros2.agv import controllers
     p.add_argument('--scenario', default='',
                    help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
-    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
+    p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP,
                    help='lockstep (default): deterministic, as fast as the graph answers; '
                         'realtime: paced at --rtf times real time, to watch')
     p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
                    help='real-time factor in realtime mode (course: 2.0)')
-    p.add_argument('--executor', choices=('single', 'events'), default='events',
+    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
                    help="rclpy executor spinning the nodes: 'events' (default: "
                         "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
     p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
                    help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
                         "('state', default) or since the run started ('run')")
-    p.add_argument('--controller', choices=('spec', 'tracker'), default='spec',
+    p.add_argument('--controller', choices=controllers.NAMES, default=controllers.SPEC,
                    help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
                         'tracking controller (docs/agv.md)')
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')

@@ -10,16 +10,17 @@ from pathlib import Path
 import pytest
 import yaml
 
+from apds_interfaces.msg import ManagedNodeEvent
 from apds_ros2 import constants as c
-from apds_ros2.system.bringup import RESPAWN_JOIN_SETTLE_S, RunOptions, run_once
+from apds_ros2.system import description as d
+from apds_ros2.system.bringup import RunOptions, run_once
+from apds_ros2.system.description import RESPAWN_JOIN_SETTLE_S
 from apds_ros2.system.multiproc import (
-    NODES,
-    RESPAWNABLE,
     SUPERVISOR,
     ProcessOptions,
     Restart,
     commands,
-    manager_marks,
+    event_mark,
     match_marks,
     run_processes,
 )
@@ -46,7 +47,7 @@ def scenario(tmp_path: Path) -> str:
 def test_command_lines(scenario: str) -> None:
     o = ProcessOptions(scenario=scenario, algorithm=c.EDF, agv_overrides={'controller': 'tracker'})
     cmds = dict(commands(o, '/tmp/r.json'))
-    assert list(cmds) == [node for node, _, _ in NODES]
+    assert list(cmds) == list(d.NAMES)
     sim = ' '.join(cmds[c.SIM_NODE])
     for part in ('-p mode:=lockstep', f'-p scenario_file:={scenario}', '-p algorithm:=EDF',
                  '-p results_file:=/tmp/r.json', '-p real_time_factor:=2.0', '--params-file'):
@@ -57,7 +58,10 @@ def test_command_lines(scenario: str) -> None:
         assert args[args.index('--ros-args'):].count('--params-file') == 2
         assert '-p' in args and 'lockstep:=true' in args
     assert 'controller:=tracker' in cmds[c.AGV_NODE]
-    assert 'algorithm:=EDF' in cmds[c.MANAGER_NODE]
+    # The simulator owns the algorithm; the manager hears it on /algorithm. Its nodes are the
+    # description's.
+    assert not any(a.startswith('algorithm:=') for a in cmds[c.MANAGER_NODE])
+    assert 'node_names:=[agv, ss_fcfs, ss_edf, ds]' in cmds[c.MANAGER_NODE]
     realtime = dict(commands(ProcessOptions(mode='realtime'), '/tmp/r.json'))
     assert 'lockstep:=false' in realtime[c.AGV_NODE]
     assert 'mode:=realtime' in realtime[c.SIM_NODE]
@@ -87,7 +91,7 @@ def test_multiprocess_lockstep_gives_the_in_process_results_byte_for_byte(
     assert (tmp_path / 'multi.json').read_bytes() == single.read_bytes()
     assert run.results_text == single.read_text()
     # Every process was there to the end and was stopped by SIGINT (SIGKILL only if stuck).
-    assert {p.node for p in run.processes} == {node for node, _, _ in NODES}
+    assert {p.node for p in run.processes} == set(d.NAMES)
     for p in run.processes:
         assert p.ended_by in ('sigint', 'sigkill'), (p.node, p.ended_by, p.returncode)
         assert p.maxrss_kib > 0
@@ -104,7 +108,7 @@ def test_respawn_command_lines(scenario: str) -> None:
     assert 'respawn:=external' in first[c.MANAGER_NODE]
     assert 'heartbeat_period:=0.2' in first[c.MANAGER_NODE]
     assert 'respawn:=external' not in dict(commands(ProcessOptions(), '/r.json'))[c.MANAGER_NODE]
-    for node in RESPAWNABLE:
+    for node in d.MANAGED_NAMES:
         assert again[node] == [*first[node], '-p', f'join_settle:={RESPAWN_JOIN_SETTLE_S!r}']
     for node in (c.SIM_NODE, c.MANAGER_NODE):
         assert again[node] == first[node]
@@ -117,19 +121,24 @@ def test_respawn_command_lines(scenario: str) -> None:
     assert not any('lockstep_participants' in a for a in first[c.SIM_NODE])
 
 
-def test_the_manager_log_says_when_a_node_was_noticed_and_back(tmp_path: Path) -> None:
-    log = tmp_path / 'manager.log'
-    lines = [(100.0, 'ERROR', 'ds does not answer: lost'),
-             (101.0, 'INFO', 'ds: waiting up to 30 s for it to be restarted'),
-             (103.5, 'WARN', 'ds respawned and active again 3.50 s after it was found lost'),
-             (110.0, 'ERROR', 'ss_edf answers unconfigured (restarted): lost'),
-             (111.0, 'WARN', 'ss_edf respawned and configured again 1.00 s after it was found '
-                             'lost')]
-    log.write_text(''.join(f'[{sev}] [{t:.6f}] [{c.MANAGER_NODE}]: {msg}\n'
-                           for t, sev, msg in lines) + '--- multiproc: a marker ---\n')
-    marks = manager_marks(log)
+def event(kind: int, node: str, stamp: float) -> ManagedNodeEvent:
+    """A ManagedNodeEvent as the lifecycle manager publishes it, stamped ``stamp`` wall s."""
+    msg = ManagedNodeEvent(kind=kind, node=node, reason='test')
+    msg.stamp.sec, msg.stamp.nanosec = int(stamp), round((stamp % 1) * 1e9)
+    return msg
+
+
+def test_the_manager_events_say_when_a_node_was_noticed_and_back() -> None:
+    events = [event(ManagedNodeEvent.KIND_LOST, 'ds', 100.0),
+              event(ManagedNodeEvent.KIND_RESPAWNED, 'ds', 103.5),
+              event(ManagedNodeEvent.KIND_LOST, 'ss_edf', 110.0),
+              event(ManagedNodeEvent.KIND_ANSWERS_AGAIN, 'ss_edf', 110.5),
+              event(ManagedNodeEvent.KIND_RESPAWNED, 'ss_edf', 111.0),
+              event(ManagedNodeEvent.KIND_RESPAWN_FAILED, 'agv', 112.0)]
+    marks = [m for m in map(event_mark, events) if m is not None]
     assert [(n, k) for _, n, k in marks] == [('ds', 'lost'), ('ds', 'back'),
                                              ('ss_edf', 'lost'), ('ss_edf', 'back')]
+    assert marks[1][0] == pytest.approx(103.5)
     ds = Restart(node='ds', old_pid=1, returncode=-9, ended_at=99.01, killed_at=99.0)
     edf = Restart(node='ss_edf', old_pid=2, returncode=1, ended_at=109.5)
     late = Restart(node='ds', old_pid=3, returncode=-9, ended_at=120.0, killed_at=120.0)

@@ -6,8 +6,8 @@ node's process when it dies (launch's ``respawn``, with the join_settle of an in
 respawn); the lifecycle manager, a process of its own run with ``respawn:=external``, finds
 the node lost by its heartbeat, waits for the fresh one, configures it, loads the checkpoint
 the old one published and activates it. The supervisor joins the lockstep barrier to time the
-kills (each lands on its planned step, whatever the load), and reads from the manager's log
-when the manager noticed each and had the node back.
+kills (each lands on its planned step, whatever the load), and learns from the manager's
+ManagedNodeEvent messages when the manager noticed each and had the node back.
 
 What lockstep makes exact, and the one tolerance: the world cannot step while a member is
 missing (no ack), so a DS or SS that dies and comes back with its checkpoint changes nothing:
@@ -51,7 +51,7 @@ KILLS = [(15.0, c.DS_NODE), (150.0, c.SS_FCFS_NODE), (165.0, c.SS_EDF_NODE),
          (AGV_KILL, c.AGV_NODE), (300.0, c.DS_NODE)]
 STALL_AFTER_S = 2.0        # the DS's stall_after: sim s a standing AGV waits for its leg again
 HEARTBEAT_S = 0.2          # the manager's heartbeat_period here (lost after 2 misses of 0.5 s)
-NOTICED_WITHIN_S = 5.0     # wall s from SIGKILL to "lost" in the manager's log (seen: 1.1-2.1)
+NOTICED_WITHIN_S = 5.0     # wall s from SIGKILL to the manager's LOST event (seen: 1.1-2.1)
 RECOVERED_WITHIN_S = 20.0  # wall s from SIGKILL to the node active again (seen: 1.6-5.6)
 
 
