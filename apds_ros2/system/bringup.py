@@ -1,6 +1,7 @@
 """Bring up the whole APDS in one process: AGV, both SS nodes, DS and the lifecycle manager,
 with the ECS simulator or without it (for an external one: the course simulator through the
-bridge, or `./apds sim` in another process). One executor spins every node.
+bridge, or `./apds sim` in another process). One executor spins every node. The nodes, their
+order and their parameters are the system description's (description.py).
 
 The same nodes run one per process through their console scripts (`ros2 run apds_ros2 ...`
 on a full ROS install) or launch/apds.launch.py.

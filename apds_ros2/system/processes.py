@@ -39,7 +39,6 @@ SUPERVISOR = 'multiproc_supervisor'   # the supervisor's node (faults.Supervisor
 class ProcessOptions(SystemOptions):
     """How to run the system one node per process (the module docstring of multiproc)."""
 
-    timeout: float = 600.0             # wall s from the first spawn to the results file
     term_timeout: float = 10.0         # wall s between SIGINT and SIGKILL
     start_timeout: float | None = None  # wall s to reach step 0 (the simulator's log says)
     manager_restarts: int = 3          # restarts of the lifecycle manager whose bring-up failed

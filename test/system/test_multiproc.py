@@ -124,7 +124,8 @@ def test_respawn_command_lines(scenario: str) -> None:
 def event(kind: int, node: str, stamp: float) -> ManagedNodeEvent:
     """A ManagedNodeEvent as the lifecycle manager publishes it, stamped ``stamp`` wall s."""
     msg = ManagedNodeEvent(kind=kind, node=node, reason='test')
-    msg.stamp.sec, msg.stamp.nanosec = int(stamp), round((stamp % 1) * 1e9)
+    msg.stamp.sec = int(stamp)
+    msg.stamp.nanosec = int((stamp - msg.stamp.sec) * 1e9)
     return msg
 
 
@@ -146,3 +147,40 @@ def test_the_manager_events_say_when_a_node_was_noticed_and_back() -> None:
     assert ds.noticed_s == pytest.approx(1.0) and ds.recovered_s == pytest.approx(4.5)
     assert edf.noticed_s == pytest.approx(0.5) and edf.recovered_s == pytest.approx(1.5)
     assert late.lost_at is None and late.recovered_s is None
+
+
+@pytest.mark.timeout(60)
+def test_the_supervisor_hears_the_manager_events_over_dds() -> None:
+    """What the lifecycle manager publishes on /apds/lifecycle/events (here a stand-in node in
+    a context of its own, another participant) reaches the supervisor's marks."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+
+    from apds_ros2.qos import qos_for
+    from apds_ros2.system.multiproc import SupervisorNode
+
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    watcher = SupervisorNode(domain, lockstep=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node('manager_stand_in', context=context)
+        pub = node.create_publisher(ManagedNodeEvent, c.LIFECYCLE_EVENTS,
+                                    qos_for(c.LIFECYCLE_EVENTS))
+        deadline = time.monotonic() + 30.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            watcher.spin(0.05)
+        now = time.time()
+        pub.publish(event(ManagedNodeEvent.KIND_LOST, c.DS_NODE, now))
+        pub.publish(event(ManagedNodeEvent.KIND_RESPAWNED, c.DS_NODE, now + 1.25))
+        while len(watcher.marks) < 2 and time.monotonic() < deadline:
+            watcher.spin(0.05)
+        assert [(n, k) for _, n, k in watcher.marks] == [(c.DS_NODE, 'lost'),
+                                                         (c.DS_NODE, 'back')]
+        assert watcher.marks[1][0] - watcher.marks[0][0] == pytest.approx(1.25, abs=1e-6)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+        watcher.close()
