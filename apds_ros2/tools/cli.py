@@ -59,6 +59,7 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
     from apds_ros2.agv import controllers
+    from apds_ros2.agv.machine import TURN_CLOCKS
     p.add_argument('--scenario', default='',
                    help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
     p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP,
@@ -69,7 +70,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
                    help="rclpy executor spinning the nodes: 'events' (default: "
                         "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
-    p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
+    p.add_argument('--turn-clock', choices=TURN_CLOCKS, default='state',
                    help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
                         "('state', default) or since the run started ('run')")
     p.add_argument('--controller', choices=controllers.NAMES, default=controllers.SPEC,

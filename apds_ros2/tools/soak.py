@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.agv import controllers
 from apds_ros2.ecs import world as w
 
 HOUSES = (1, 2, 3)
@@ -379,7 +380,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
     p.add_argument('--press-every', type=float, default=0.0,
                    help='--ros: press Set EDF / Set FIFO (/ecs/set_edf, /ecs/set_fcfs) in turn '
                         'every so many simulated s (0: none)')
-    p.add_argument('--controller', default='spec', choices=('spec', 'tracker'),
+    p.add_argument('--controller', default=controllers.SPEC, choices=controllers.NAMES,
                    help='the AGV controller (docs/agv.md)')
     p.add_argument('--json', default='', help='also write the figures here')
     a = p.parse_args(argv)
