@@ -35,9 +35,11 @@ from std_msgs.msg import Float64
 from apds_ros2 import constants as c
 from apds_ros2.ecs.node import EcsSimNode
 from apds_ros2.ecs.scenario import SCENARIO_DIR
-from apds_ros2.ecs.synthetic import write_course_like_track
 from apds_ros2.qos import qos_for
 from apds_ros2.track.geometry import DEFAULT_TRACK
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))   # the test kit's track
+from kit.synthetic import write_course_like_track
 
 SCENARIO = SCENARIO_DIR / 'drive_60s.yaml'
 

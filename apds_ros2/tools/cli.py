@@ -234,7 +234,7 @@ def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from apds_ros2.shim.harness import second_domain
+    from apds_ros2.tools.sim_endpoint import second_domain
     pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
     domain = second_domain()
     futures = {alg: pool.submit(_run_in_domain,

@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 
 import pytest
 import rclpy
+from kit.shim_harness import Spinner, scenario_file, second_domain, sim_endpoint
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,7 +33,6 @@ from apds_ros2 import constants as c
 from apds_ros2.bridge.link import CONNECTED, LOST, WAITING
 from apds_ros2.bridge.node import RosShimBridgeNode
 from apds_ros2.qos import qos_for
-from apds_ros2.shim.harness import Spinner, scenario_file, second_domain, sim_endpoint
 from apds_ros2.system.bringup import ApdsSystem, RunOptions
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import default_track

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from kit.shim_harness import scenario_file, second_domain, sim_endpoint
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -48,7 +49,6 @@ from apds_ros2.bridge.link import CONNECTED, LOST
 from apds_ros2.bridge.node import RosShimBridgeNode
 from apds_ros2.delivery.machine import Phase
 from apds_ros2.qos import qos_for
-from apds_ros2.shim.harness import scenario_file, second_domain, sim_endpoint
 from apds_ros2.system.bringup import ApdsSystem, RunOptions
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -30,6 +30,7 @@ import pytest
 import rclpy
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from kit.shim_harness import Spinner
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,7 +43,6 @@ from apds_ros2.bridge.link import CONNECTED, Frame, LinkError, ShimLink
 from apds_ros2.bridge.node import RosShimBridgeNode
 from apds_ros2.qos import EVENT, qos_for
 from apds_ros2.shim import protocol as p
-from apds_ros2.shim.harness import Spinner
 from apds_ros2.track.geometry import default_track
 
 FAST = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)

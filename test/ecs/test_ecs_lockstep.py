@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 
 import pytest
+from kit.synthetic import HOUSES, PICKUP, write_course_like_track
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -23,7 +24,6 @@ from apds_interfaces.msg import (
 )
 from apds_ros2 import constants as c
 from apds_ros2.ecs.node import EcsSimNode
-from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD, LockstepParticipant
 from apds_ros2.qos import qos_for
 

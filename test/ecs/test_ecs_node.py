@@ -10,6 +10,7 @@ import time
 
 import pytest
 import rclpy
+from kit.synthetic import HOUSES, PICKUP, write_course_like_track
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -22,7 +23,6 @@ from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
 from apds_ros2.ecs.config import ConfigError
 from apds_ros2.ecs.node import EcsSimNode
-from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.qos import qos_for
 
 TIMEOUT = 10.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from kit.synthetic import course_like_track
 
 from apds_ros2.ecs.scenario import (
     DEFAULT_SCENARIO,
@@ -14,7 +15,6 @@ from apds_ros2.ecs.scenario import (
     check_against_track,
     load_scenario,
 )
-from apds_ros2.ecs.synthetic import course_like_track
 from apds_ros2.track.geometry import DEFAULT_TRACK, load_track
 
 TABLE1 = [  # arrival, delivery time, house, deadline (spec Table 1)

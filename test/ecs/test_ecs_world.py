@@ -7,11 +7,11 @@ import json
 import math
 
 import pytest
+from kit.synthetic import HOUSES, PICKUP, course_like_track
 
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.scenario import ScenarioRunner, parse_scenario
-from apds_ros2.ecs.synthetic import HOUSES, PICKUP, course_like_track
 
 DT = 0.1
 TRACK = course_like_track()

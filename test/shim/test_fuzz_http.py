@@ -26,14 +26,7 @@ import pytest
 import rclpy
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from rclpy.context import Context
-from rclpy.parameter import Parameter
-
-from apds_ros2 import constants as c
-from apds_ros2.ecs import world as w
-from apds_ros2.shim import protocol as p
-from apds_ros2.shim import server as srv
-from apds_ros2.shim.harness import (
+from kit.shim_harness import (
     FLOOD_AFTER,
     FLOOD_PACKAGES,
     Spinner,
@@ -42,6 +35,14 @@ from apds_ros2.shim.harness import (
     scenario_file,
     sim_endpoint,
 )
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+
+from apds_ros2 import constants as c
+from apds_ros2.ecs import world as w
+from apds_ros2.shim import limits as lim
+from apds_ros2.shim import protocol as p
+from apds_ros2.shim import server as srv
 from apds_ros2.track.geometry import default_track
 
 FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True,
@@ -307,7 +308,7 @@ def raw_requests(draw: Any) -> tuple[bytes, bool]:
     return data, length == 'more'
 
 
-MAX_HEADERS_SENT = srv.MAX_HEADERS + 5
+MAX_HEADERS_SENT = lim.MAX_HEADERS + 5
 
 
 @settings(FUZZ, max_examples=2000)
@@ -363,7 +364,7 @@ def test_numbers_and_strings_posted(ep, steady, data, path, name, value):
         if x is None and isinstance(value, str):
             with contextlib.suppress(ValueError, RecursionError):
                 x = number_or_none(json.loads(value))
-        limit = srv._VELOCITY_LIMITS.get(topic.name, math.inf)
+        limit = srv.VELOCITY_LIMITS.get(topic.name, math.inf)
         ok = name in p.accepted_names(topic) and x is not None and abs(x) <= limit
         assert (status == 200) == ok, (path, name, value, obj)
         if ok and topic.writable:
@@ -484,10 +485,10 @@ def test_add_request_refused_with_the_reason_or_queued_unaltered(ep, steady, cas
     before = len(LEDGER.accepted)
     status, _, obj = answer(ep, wire)
     head, _, body = wire.partition(b'\r\n\r\n')
-    if len(head.split(b' ')[1]) > srv.MAX_TARGET:
+    if len(head.split(b' ')[1]) > lim.MAX_TARGET:
         assert status == 414, obj
         return
-    if len(body) > srv.MAX_BODY:
+    if len(body) > lim.MAX_BODY:
         assert status == 413, obj
         return
     want = expected_add(d)
@@ -640,7 +641,7 @@ def test_binds_loopback_by_default(lone_shim):
     for name in ('rate_limit', 'rate_burst', 'read_timeout', 'max_connections'):
         d = node.describe_parameter(name)
         assert d.description and d.type, name
-    assert node.get_parameter('rate_limit').value == srv.RATE_LIMIT
+    assert node.get_parameter('rate_limit').value == lim.RATE_LIMIT
     outside = _non_loopback_address()
     if outside is not None:                      # this machine's other address: not served
         with pytest.raises(OSError), socket.create_connection((outside, node.port), timeout=2):
@@ -687,12 +688,12 @@ def test_default_rate_never_limits_the_course_load(lone_shim):
 def test_oversized_target_body_headers_get_414_413_431(lone_shim):
     node = lone_shim()
     cases = [
-        (request('GET', '/time?' + 'a' * srv.MAX_TARGET), 414),
+        (request('GET', '/time?' + 'a' * lim.MAX_TARGET), 414),
         (b'GET /' + b'a' * 70000 + b' HTTP/1.1\r\n\r\n', 414),
-        (request('POST', '/AGVxVelocity', body=b'Float64=' + b'0' * srv.MAX_BODY), 413),
+        (request('POST', '/AGVxVelocity', body=b'Float64=' + b'0' * lim.MAX_BODY), 413),
         (request('POST', '/AGVxVelocity', (f'Content-Length: {10 ** 12}',)), 413),
-        (request('GET', '/time', tuple(f'X-{i}: y' for i in range(srv.MAX_HEADERS + 1))), 431),
-        (request('GET', '/time', ('X-Long: ' + 'y' * srv.MAX_HEADER_LINE,)), 431),
+        (request('GET', '/time', tuple(f'X-{i}: y' for i in range(lim.MAX_HEADERS + 1))), 431),
+        (request('GET', '/time', ('X-Long: ' + 'y' * lim.MAX_HEADER_LINE,)), 431),
         (request('GET', '/time', tuple(f'X-{i}: ' + 'y' * 4000 for i in range(10))), 431),
         (request('POST', '/AGVxVelocity', ('Transfer-Encoding: chunked',)) + b'0\r\n\r\n', 411),
         (request('POST', '/AGVxVelocity', ('Content-Length: 1_0',)), 400),

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import pytest
+from kit.shim_harness import scenario_file, sim_endpoint
 
 from apds_ros2 import constants as c
-from apds_ros2.shim.harness import scenario_file, sim_endpoint
 from apds_ros2.track.geometry import default_track
 
 TRACK = default_track()

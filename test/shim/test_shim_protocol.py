@@ -16,10 +16,10 @@ import urllib.request
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit.shim_harness import sim_endpoint
 
 from apds_ros2 import constants as c
 from apds_ros2.shim import protocol as p
-from apds_ros2.shim.harness import sim_endpoint
 
 T = p.TOPICS
 

@@ -12,9 +12,9 @@ import urllib.parse
 import urllib.request
 
 import pytest
+from kit.shim_harness import scenario_file, sim_endpoint
 
 from apds_ros2 import constants as c
-from apds_ros2.shim.harness import scenario_file, sim_endpoint
 
 CHROMIUM = shutil.which('chromium')
 DRIVER = shutil.which('chromedriver')

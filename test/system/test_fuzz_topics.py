@@ -25,6 +25,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+from kit.synthetic import HOUSES, PICKUP, write_course_like_track
 from lifecycle_msgs.msg import State
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -44,7 +45,6 @@ from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.node import EcsSimNode
-from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.manager.node import LifecycleManagerNode, parse_algorithm
 from apds_ros2.qos import qos_for

@@ -1,6 +1,6 @@
-"""A synthetic course-like track for tests and benches: a rounded rectangle through the
-course's labelled points (pickup on the left side, house 1 right, house 2 bottom, house 3 top),
-so that a test does not depend on the track derived from the screenshot.
+"""A synthetic course-like track for tests and bench/bench_realtime_factor.py: a rounded
+rectangle through the course's labelled points (pickup on the left side, house 1 right, house 2
+bottom, house 3 top), so that a test does not depend on the track derived from the screenshot.
 """
 
 from __future__ import annotations
