@@ -1,23 +1,34 @@
 """The simulator node's parameters: names, defaults, descriptions, and their validation.
 
-Pure (no ROS): the node declares ``PARAMETERS`` and passes the values to ``validate``; the
-same table is what ``config/ecs_sim.yaml`` spells out.
+Pure (no ROS): the node declares ``PARAMETERS`` and passes the values to ``checked_config``
+(``validate`` plus the bounds past which a value is a mistake); the same table is what
+``config/ecs_sim.yaml`` spells out.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from apds_ros2 import constants as c
-from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS
+from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS, MAX_TIME_S
 
 LOCKSTEP = 'lockstep'
 REALTIME = 'realtime'
 MODES = (LOCKSTEP, REALTIME)
 DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.MANAGER_NODE)
+
+# Bounds past which a parameter is a mistake (docs/reliability.md): a run with them would not
+# end, would not fit in memory, or would drive the world's numbers to infinity.
+_BOUNDS = {'step': (1e-3, 60.0), 'real_time_factor': (1e-3, 1e3), 'physics_substeps': (1, 1000),
+           'request_period': (1e-3, MAX_TIME_S), 'off_track_limit': (1e-3, 1e6),
+           'lockstep_ack_timeout': (1e-3, 3600.0)}
+MAX_TEXT_CHARS = 1024          # a string parameter (a path, a name)
+_NODE_NAME = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*')
 
 # (name, default, description); the default's type is the parameter's type.
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
@@ -95,3 +106,34 @@ def validate(values: dict[str, Any]) -> SimConfig:
         _fail('results_file', f"is a directory: {v['results_file']}")
     v['lockstep_participants'] = participants
     return SimConfig(**{k: v[k] for k in SimConfig.__dataclass_fields__})
+
+
+def checked_config(values: dict[str, Any]) -> SimConfig:
+    """``config.validate`` plus bounds; the first problem raises ConfigError naming it."""
+    values = dict(values)
+    if values.get('lockstep_participants') is None:   # an empty YAML list has no ROS type
+        values['lockstep_participants'] = []
+    for name, value in values.items():   # what the file checks below would trip over
+        for text in (value if isinstance(value, (list, tuple)) else [value]):
+            if isinstance(text, str) and '\x00' in text:
+                raise ConfigError(f"parameter '{name}': contains a NUL character")
+            if isinstance(text, str) and len(text) > MAX_TEXT_CHARS:
+                raise ConfigError(f"parameter '{name}': {len(text)} characters, more than "
+                                  f'{MAX_TEXT_CHARS}')
+    cfg = validate(values)
+    for name, (low, high) in _BOUNDS.items():
+        x = getattr(cfg, name)
+        if not low <= x <= high:
+            raise ConfigError(f"parameter '{name}': must be between {low:g} and {high:g}, "
+                              f'got {x!r}')
+    for name in cfg.lockstep_participants:
+        if not _NODE_NAME.fullmatch(name):
+            raise ConfigError(f"parameter 'lockstep_participants': {name!r} is not a ROS node "
+                              'name (letters, digits and _, not starting with a digit)')
+    if cfg.results_file:
+        parent = Path(cfg.results_file).resolve().parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"parameter 'results_file': cannot write under {parent}")
+    return cfg

@@ -14,9 +14,6 @@ counted has arrived (apds_ros2.lockstep.coordinator, docs/lockstep.md).
 
 from __future__ import annotations
 
-import math
-import os
-import re
 import sys
 import threading
 import time
@@ -41,20 +38,13 @@ from apds_interfaces.msg import (
 from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
-from apds_ros2.ecs.config import LOCKSTEP, PARAMETERS, ConfigError, validate
-from apds_ros2.ecs.scenario import (
-    DEFAULT_SCENARIO,
-    Scenario,
-    ScenarioError,
-    ScenarioRunner,
-    check_against_track,
-    load_scenario,
-)
+from apds_ros2.ecs.config import LOCKSTEP, PARAMETERS, checked_config
+from apds_ros2.ecs.random_requests import RandomRequests
+from apds_ros2.ecs.scenario import ScenarioRunner, load_inputs
 from apds_ros2.lockstep.coordinator import LockstepCoordinator
 from apds_ros2.messages import package_to_msg
 from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import qos_for
-from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
 
 _KINDS = {
     w.ARRIVED: SimEvent.KIND_ARRIVED,
@@ -73,129 +63,6 @@ FREE_RUN_BURST = 50        # lockstep with no members: steps per watchdog tick a
 MAX_PENDING_ADDS = 10_000  # lockstep: /addRequest messages held for the next step at most
 
 
-# --- input checks beyond config.validate and the scenario parser (docs/reliability.md) ------
-# Bounds past which a parameter or a scenario is a mistake: a run with them would not end,
-# would not fit in memory, or would drive the world's numbers to infinity.
-_BOUNDS = {'step': (1e-3, 60.0), 'real_time_factor': (1e-3, 1e3), 'physics_substeps': (1, 1000),
-           'request_period': (1e-3, w.MAX_TIME_S), 'off_track_limit': (1e-3, 1e6),
-           'lockstep_ack_timeout': (1e-3, 3600.0)}
-MAX_SCENARIO_BYTES = 16 * 2**20
-MAX_TEXT_CHARS = 1024          # a string parameter (a path, a name)
-MAX_REASON_CHARS = 500         # a start-up error line
-MAX_SCENARIO_DEPTH = 32        # brackets inside brackets (a scenario needs 3)
-MAX_SCENARIO_REQUESTS = 100_000
-MAX_SCENARIO_TIME_S = 1e6      # max_time and every 'at'; deadlines may reach world.MAX_TIME_S
-_NODE_NAME = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*')
-
-
-def checked_config(values: dict[str, Any]) -> Any:
-    """``config.validate`` plus bounds; the first problem raises ConfigError naming it."""
-    values = dict(values)
-    if values.get('lockstep_participants') is None:   # an empty YAML list has no ROS type
-        values['lockstep_participants'] = []
-    for name, value in values.items():   # what the file checks below would trip over
-        for text in (value if isinstance(value, (list, tuple)) else [value]):
-            if isinstance(text, str) and '\x00' in text:
-                raise ConfigError(f"parameter '{name}': contains a NUL character")
-            if isinstance(text, str) and len(text) > MAX_TEXT_CHARS:
-                raise ConfigError(f"parameter '{name}': {len(text)} characters, more than "
-                                  f'{MAX_TEXT_CHARS}')
-    cfg = validate(values)
-    for name, (low, high) in _BOUNDS.items():
-        x = getattr(cfg, name)
-        if not low <= x <= high:
-            raise ConfigError(f"parameter '{name}': must be between {low:g} and {high:g}, "
-                              f'got {x!r}')
-    for name in cfg.lockstep_participants:
-        if not _NODE_NAME.fullmatch(name):
-            raise ConfigError(f"parameter 'lockstep_participants': {name!r} is not a ROS node "
-                              'name (letters, digits and _, not starting with a digit)')
-    if cfg.results_file:
-        parent = Path(cfg.results_file).resolve().parent
-        while not parent.exists():
-            parent = parent.parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-            raise ConfigError(f"parameter 'results_file': cannot write under {parent}")
-    return cfg
-
-
-def _check_nesting(path: Path) -> None:
-    """Refuse a file nested deeper than any scenario is: the YAML parser takes time quadratic
-    in the depth (20 000 '[' took it minutes), and recurses without bound."""
-    try:
-        text = path.read_bytes()
-    except OSError:
-        return                      # load_scenario says why it cannot be read
-    depth = deepest = 0
-    for byte in text:
-        if byte in b'[{':
-            depth += 1
-            deepest = max(deepest, depth)
-        elif byte in b']}':
-            depth = max(0, depth - 1)
-    indent = max((len(line) - len(line.lstrip(b' ')) for line in text.splitlines()), default=0)
-    if deepest > MAX_SCENARIO_DEPTH or indent > 4 * MAX_SCENARIO_DEPTH:
-        raise ScenarioError(f'{path}: nested deeper than a scenario can be ({deepest} brackets, '
-                            f'{indent} columns of indentation; the limits are '
-                            f'{MAX_SCENARIO_DEPTH} and {4 * MAX_SCENARIO_DEPTH})')
-
-
-def load_inputs(cfg: Any) -> tuple[Track, Scenario]:
-    """The track and the scenario a config names, checked against each other: every request
-    must pass the add rule (so none is refused mid-run) and the start pose must be on the
-    track. Every problem raises one ValueError naming the file and the field."""
-    try:
-        track = load_track(cfg.track_file) if cfg.track_file else default_track()
-    except (OSError, LookupError, TypeError, ValueError, OverflowError, RecursionError) as exc:
-        raise ConfigError(f"parameter 'track_file': {cfg.track_file}: cannot be used as a "
-                          f'track: {type(exc).__name__}: {exc}') from exc
-    path = Path(cfg.scenario_file or DEFAULT_SCENARIO)
-    if path.is_file() and path.stat().st_size > MAX_SCENARIO_BYTES:
-        raise ScenarioError(f'{path}: {path.stat().st_size} bytes, more than the '
-                            f'{MAX_SCENARIO_BYTES} a scenario may have')
-    _check_nesting(path)
-    try:
-        scenario = load_scenario(path)
-    except ScenarioError as exc:
-        text = str(exc)            # the parser quotes the bad value, however long
-        if len(text) <= MAX_REASON_CHARS:
-            raise
-        raise ScenarioError(text[:MAX_REASON_CHARS - 3] + '...') from exc
-    except (ValueError, OverflowError, RecursionError, TypeError) as exc:
-        raise ScenarioError(f'{path}: cannot be read as a scenario: {type(exc).__name__}: '
-                            f'{str(exc)[:200]}') from exc
-    src = scenario.source
-    if scenario.total_requests > MAX_SCENARIO_REQUESTS:
-        raise ScenarioError(f'{src}: {scenario.total_requests} requests, more than the '
-                            f'{MAX_SCENARIO_REQUESTS} a scenario may have')
-    if scenario.max_time > MAX_SCENARIO_TIME_S:
-        raise ScenarioError(f'{src}: end.max_time: must be <= {MAX_SCENARIO_TIME_S:g} s, '
-                            f'got {scenario.max_time:g}')
-    check_against_track(scenario, track)
-    scratch = w.World(track)
-    for i, r in enumerate(scenario.requests):
-        x, y = r.location if r.location else (0.0, 0.0)
-        problem, _, _ = scratch.request_problem(r.house, r.delivery_time, r.deadline, x, y)
-        if problem is None and r.at > MAX_SCENARIO_TIME_S:
-            problem = f'at must be <= {MAX_SCENARIO_TIME_S:g} s, got {r.at:g}'
-        if problem is not None:
-            raise ScenarioError(f'{src}: requests[{i}]: {problem}')
-    if scenario.random is not None:
-        r = scenario.random
-        last = r.start + max(0, r.count - 1) * r.period
-        if last > MAX_SCENARIO_TIME_S:
-            raise ScenarioError(f'{src}: random: the last request would come at {last:g} s, '
-                                f'after {MAX_SCENARIO_TIME_S:g} s')
-    if scenario.start is not None:
-        x, y, _theta = scenario.start
-        p = track.project(x, y) if max(abs(x), abs(y)) < 1e9 else None
-        off = math.inf if p is None else math.hypot(x - p.x, y - p.y)
-        if off > c.ARRIVAL_RADIUS_FT:
-            raise ScenarioError(f'{src}: start: ({x:g}, {y:g}) is {off:.1f} ft from the track; '
-                                f'the limit is {c.ARRIVAL_RADIUS_FT:g} ft')
-    return track, scenario
-
-
 class EcsSimNode(Node):
     """The course's e-commerce service, simulated: world, clock, package queue and judge."""
 
@@ -203,15 +70,12 @@ class EcsSimNode(Node):
         super().__init__(c.SIM_NODE, **kwargs)
         self.config = cfg = checked_config(
             {name: declare(self, name, default, text) for name, default, text in PARAMETERS})
-        if not cfg.track_file and not DEFAULT_TRACK.is_file():
-            raise ConfigError(f"parameter 'track_file': '' means the course track "
-                              f'{DEFAULT_TRACK}, which does not exist yet')
         track, scenario = load_inputs(cfg)
         self.world = w.World(track, algorithm=cfg.algorithm or scenario.algorithm,
                              substeps=cfg.physics_substeps, off_track_limit=cfg.off_track_limit,
                              pose=scenario.start)
         self.runner = ScenarioRunner(scenario, self.world)
-        self._buttons = w.RandomRequests(track.houses, cfg.seed)
+        self._buttons = RandomRequests(track.houses, cfg.seed)
         self.finished = False
         self._done = threading.Event()
         self._end: dict[str, Any] | None = None
@@ -374,19 +238,7 @@ class EcsSimNode(Node):
         """The Reset button: the queue emptied (the carried package too), the AGV back at the
         start pose and standing still; the clock runs on and delivered records are kept."""
         world = self.world
-        dropped = [p.id for p in world.queue]
-        for pid in dropped:
-            del world.packages[pid]
-        world.carried = None
-        world.queue_version += 1
-        track = world.track
-        x, y, theta = self.runner.scenario.start or (track.pickup.x, track.pickup.y,
-                                                     track.start_heading)
-        world.set_velocity(0.0, 0.0, 0.0, topic=c.RESET)
-        world.x, world.y, world.theta = float(x), float(y), float(theta)
-        world._hint = None                       # the pose jumped: project afresh
-        world.e = world._displacement()
-        world._still_since = None                # standing still starts again from here
+        dropped = world.reset(self.runner.scenario.start)
         self._flush_events()
         response.success = True
         response.message = (f'reset at {world.time:.1f} s: {len(dropped)} package(s) removed, '

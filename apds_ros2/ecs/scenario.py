@@ -28,12 +28,22 @@ from typing import Any
 import yaml
 
 from apds_ros2 import constants as c
-from apds_ros2.ecs.world import FROM_SCENARIO, RandomRequests, World
-from apds_ros2.track.geometry import Track
+from apds_ros2.ecs.config import ConfigError, SimConfig
+from apds_ros2.ecs.random_requests import RandomRequests
+from apds_ros2.ecs.world import FROM_SCENARIO, World
+from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
 DEFAULT_SCENARIO = SCENARIO_DIR / 'table1.yaml'
 DUE_TOLERANCE_S = 1e-9
+
+# Bounds past which a scenario file is a mistake (docs/reliability.md): checked by
+# ``load_inputs`` before and after the parser.
+MAX_SCENARIO_BYTES = 16 * 2**20
+MAX_REASON_CHARS = 500         # a start-up error line
+MAX_SCENARIO_DEPTH = 32        # brackets inside brackets (a scenario needs 3)
+MAX_SCENARIO_REQUESTS = 100_000
+MAX_SCENARIO_TIME_S = 1e6      # max_time and every 'at'; deadlines may reach world.MAX_TIME_S
 
 
 class ScenarioError(ValueError):
@@ -268,3 +278,84 @@ class ScenarioRunner:
         if now >= self.scenario.max_time - DUE_TOLERANCE_S:
             return f'max_time {self.scenario.max_time:g} s reached'
         return None
+
+
+# --- a run's inputs, checked (docs/reliability.md) ------------------------------------------
+def _check_nesting(path: Path) -> None:
+    """Refuse a file nested deeper than any scenario is: the YAML parser takes time quadratic
+    in the depth (20 000 '[' took it minutes), and recurses without bound."""
+    try:
+        text = path.read_bytes()
+    except OSError:
+        return                      # load_scenario says why it cannot be read
+    depth = deepest = 0
+    for byte in text:
+        if byte in b'[{':
+            depth += 1
+            deepest = max(deepest, depth)
+        elif byte in b']}':
+            depth = max(0, depth - 1)
+    indent = max((len(line) - len(line.lstrip(b' ')) for line in text.splitlines()), default=0)
+    if deepest > MAX_SCENARIO_DEPTH or indent > 4 * MAX_SCENARIO_DEPTH:
+        raise ScenarioError(f'{path}: nested deeper than a scenario can be ({deepest} brackets, '
+                            f'{indent} columns of indentation; the limits are '
+                            f'{MAX_SCENARIO_DEPTH} and {4 * MAX_SCENARIO_DEPTH})')
+
+
+def load_inputs(cfg: SimConfig) -> tuple[Track, Scenario]:
+    """The track and the scenario a config names, checked against each other: every request
+    must pass the add rule (so none is refused mid-run) and the start pose must be on the
+    track. Every problem raises one ValueError naming the file and the field."""
+    if not cfg.track_file and not DEFAULT_TRACK.is_file():
+        raise ConfigError(f"parameter 'track_file': '' means the course track "
+                          f'{DEFAULT_TRACK}, which does not exist yet')
+    try:
+        track = load_track(cfg.track_file) if cfg.track_file else default_track()
+    except (OSError, LookupError, TypeError, ValueError, OverflowError, RecursionError) as exc:
+        raise ConfigError(f"parameter 'track_file': {cfg.track_file}: cannot be used as a "
+                          f'track: {type(exc).__name__}: {exc}') from exc
+    path = Path(cfg.scenario_file or DEFAULT_SCENARIO)
+    if path.is_file() and path.stat().st_size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f'{path}: {path.stat().st_size} bytes, more than the '
+                            f'{MAX_SCENARIO_BYTES} a scenario may have')
+    _check_nesting(path)
+    try:
+        scenario = load_scenario(path)
+    except ScenarioError as exc:
+        text = str(exc)            # the parser quotes the bad value, however long
+        if len(text) <= MAX_REASON_CHARS:
+            raise
+        raise ScenarioError(text[:MAX_REASON_CHARS - 3] + '...') from exc
+    except (ValueError, OverflowError, RecursionError, TypeError) as exc:
+        raise ScenarioError(f'{path}: cannot be read as a scenario: {type(exc).__name__}: '
+                            f'{str(exc)[:200]}') from exc
+    src = scenario.source
+    if scenario.total_requests > MAX_SCENARIO_REQUESTS:
+        raise ScenarioError(f'{src}: {scenario.total_requests} requests, more than the '
+                            f'{MAX_SCENARIO_REQUESTS} a scenario may have')
+    if scenario.max_time > MAX_SCENARIO_TIME_S:
+        raise ScenarioError(f'{src}: end.max_time: must be <= {MAX_SCENARIO_TIME_S:g} s, '
+                            f'got {scenario.max_time:g}')
+    check_against_track(scenario, track)
+    scratch = World(track)
+    for i, r in enumerate(scenario.requests):
+        x, y = r.location if r.location else (0.0, 0.0)
+        problem, _, _ = scratch.request_problem(r.house, r.delivery_time, r.deadline, x, y)
+        if problem is None and r.at > MAX_SCENARIO_TIME_S:
+            problem = f'at must be <= {MAX_SCENARIO_TIME_S:g} s, got {r.at:g}'
+        if problem is not None:
+            raise ScenarioError(f'{src}: requests[{i}]: {problem}')
+    if scenario.random is not None:
+        r = scenario.random
+        last = r.start + max(0, r.count - 1) * r.period
+        if last > MAX_SCENARIO_TIME_S:
+            raise ScenarioError(f'{src}: random: the last request would come at {last:g} s, '
+                                f'after {MAX_SCENARIO_TIME_S:g} s')
+    if scenario.start is not None:
+        x, y, _theta = scenario.start
+        p = track.project(x, y) if max(abs(x), abs(y)) < 1e9 else None
+        off = math.inf if p is None else math.hypot(x - p.x, y - p.y)
+        if off > c.ARRIVAL_RADIUS_FT:
+            raise ScenarioError(f'{src}: start: ({x:g}, {y:g}) is {off:.1f} ft from the track; '
+                                f'the limit is {c.ARRIVAL_RADIUS_FT:g} ft')
+    return track, scenario

@@ -8,22 +8,24 @@ The course simulator takes x/y velocities directly, so the kinematics are exactl
 Every rule returns a ``Decision`` and every decision becomes an ``Event`` (docs/simulator.md
 lists the rules and why each exists). The judge keeps, per package, when it arrived, was picked
 up and dropped off; the pose trace every control step; and how far and how long the vehicle
-was off the track.
+was off the track. (How that record is written down, ``results_json``, is in ``results``; it is
+also importable from here, as the runners and analysis do.)
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import random
-from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.results import metrics, results_json, rounded  # noqa: F401 (re-exported)
 from apds_ros2.package import Package
 from apds_ros2.track.geometry import Track
+
+if TYPE_CHECKING:
+    from apds_ros2.ecs.random_requests import RandomRequests
 
 # Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*).
 ARRIVED = 'arrived'
@@ -44,11 +46,6 @@ FROM_BUTTON = 'button'
 DEFAULT_SUBSTEPS = 10
 DEFAULT_OFF_TRACK_LIMIT_FT = 2 * c.EPSILON_2_FT
 STILL_TOLERANCE_S = 1e-6
-RESULTS_DECIMALS = 6
-
-# The Add to Q generator's ranges (integers, like Table 1's numbers).
-RANDOM_DELIVERY_TIME_S = (1, 6)
-RANDOM_SLACK_S = (100, 1500)     # deadline = arrival + slack
 
 # Bounds on inputs (docs/reliability.md): beyond them a value is a mistake, not a workload, and
 # refusing it keeps every number of the world finite and every run able to end.
@@ -115,47 +112,6 @@ class PackageRecord:
         return Package(id=self.id, house_number=self.house, location_x=self.location_x,
                        location_y=self.location_y, delivery_time=self.delivery_time,
                        deadline=self.deadline, arrival_time=self.arrival)
-
-
-def metrics(packages: Iterable[PackageRecord]) -> dict[str, Any]:
-    """The course's two metrics over a set of records.
-
-    ``max_lateness`` = max over delivered packages of (drop-off - deadline);
-    ``makespan`` = latest drop-off - earliest arrival (over every package requested), the
-    spec's total completion time. Both None while nothing is delivered.
-    """
-    packages = list(packages)
-    delivered = [p for p in packages if p.dropped_off is not None]
-    earliest = min((p.arrival for p in packages), default=None)
-    latest = max((p.dropped_off for p in delivered), default=None)
-    return {
-        'requested': len(packages),
-        'delivered': len(delivered),
-        'max_lateness': max((p.lateness for p in delivered), default=None),
-        'earliest_arrival': earliest,
-        'latest_drop_off': latest,
-        'makespan': None if latest is None else latest - earliest,
-    }
-
-
-class RandomRequests:
-    """The Add to Q button: a seeded stream of random packages.
-
-    House uniform among the track's houses; delivery_time a uniform integer 1..6 s; deadline =
-    arrival + a uniform integer 100..1500 s. ``draw()`` returns (house, delivery_time, slack).
-    """
-
-    def __init__(self, houses: Iterable[int], seed: int) -> None:
-        self._houses = sorted(houses)
-        if not self._houses:
-            raise ValueError('the track has no houses to send packages to')
-        self._rng = random.Random(seed)
-
-    def draw(self) -> tuple[int, float, float]:
-        house = self._rng.choice(self._houses)
-        delivery_time = float(self._rng.randint(*RANDOM_DELIVERY_TIME_S))
-        slack = float(self._rng.randint(*RANDOM_SLACK_S))
-        return house, delivery_time, slack
 
 
 def _finite(*values: float) -> bool:
@@ -448,6 +404,26 @@ class World:
                     detail=f'house {p.house}, lateness {p.lateness:+.1f} s')
         return Decision(True, package_id=package_id)
 
+    def reset(self, pose: tuple[float, float, float] | None = None) -> list[int]:
+        """The Reset button: the queue emptied (the carried package too), the vehicle at
+        ``pose`` (default: the pickup, as at the start) standing still. The clock runs on and
+        delivered records are kept. Returns the ids of the packages removed."""
+        x, y, theta = pose if pose is not None else (
+            self.track.pickup.x, self.track.pickup.y, self.track.start_heading)
+        if not _finite(x, y, theta):
+            raise ValueError(f'reset pose must be finite, got {(x, y, theta)!r}')
+        removed = [p.id for p in self.queue]
+        for pid in removed:
+            del self.packages[pid]
+        self.carried = None
+        self.queue_version += 1
+        self.vx = self.vy = self.omega = 0.0
+        self.x, self.y, self.theta = float(x), float(y), float(theta)
+        self._hint = None                # the pose jumped: project afresh
+        self.e = self._displacement()
+        self._still_since = None         # standing still starts again from here
+        return removed
+
     def set_algorithm(self, name: str, *, topic: str = '') -> Decision:
         """Switch the scheduling algorithm the APDS is told to use."""
         if name not in c.ALGORITHMS:
@@ -498,21 +474,3 @@ class World:
             'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
             'trace': [list(row) for row in self.trace],
         }
-
-
-def rounded(value: Any, decimals: int = RESULTS_DECIMALS) -> Any:
-    """Floats rounded (non-finite -> None, -0.0 -> 0.0) throughout a JSON-able structure."""
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return None
-        return round(value, decimals) + 0.0
-    if isinstance(value, dict):
-        return {k: rounded(v, decimals) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [rounded(v, decimals) for v in value]
-    return value
-
-
-def results_json(results: dict[str, Any]) -> str:
-    """The results as stable text: the same run gives the same bytes."""
-    return json.dumps(rounded(results), sort_keys=True, indent=1) + '\n'

@@ -11,6 +11,7 @@ from kit.synthetic import HOUSES, PICKUP, course_like_track
 
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
+from apds_ros2.ecs.random_requests import RandomRequests
 from apds_ros2.ecs.scenario import ScenarioRunner, parse_scenario
 
 DT = 0.1
@@ -167,6 +168,45 @@ def test_pickup_refused_for_a_delivered_package():
     assert world.pickup(1).reason == 'package 1 is not in the queue'
 
 
+def test_reset_empties_the_queue_and_puts_the_vehicle_back_standing_still():
+    world = make_world()
+    world.add_request(1, 0.0, 100.0)                 # delivered before the reset: kept
+    world.pickup(1)
+    jump_to(world, *HOUSES[1])
+    assert world.deliver(1).accepted
+    jump_to(world, *PICKUP)
+    world.add_request(2, 1.0, 500.0)                 # carried at the reset
+    world.add_request(3, 1.0, 500.0)                 # waiting at the reset
+    assert world.pickup(2).accepted
+    jump_to(world, *HOUSES[3])
+    world.set_velocity(vx=5.0, vy=0.0, omega=0.1)
+    run(world, 3, start_step=round(world.time / DT))
+    before_time, version = world.time, world.queue_version
+    start = (PICKUP[0], PICKUP[1] + 10.0, 1.0)
+
+    assert world.reset(start) == [2, 3]
+    assert world.queue == [] and world.carried is None
+    assert sorted(world.packages) == [1] and world.packages[1].dropped_off is not None
+    assert world.queue_version > version
+    assert (world.x, world.y, world.theta) == start
+    assert (world.vx, world.vy, world.omega) == (0.0, 0.0, 0.0) and not world.moving
+    assert world.time == before_time                 # the clock runs on
+    assert world.e == pytest.approx(w.World(TRACK, pose=start).e, abs=1e-12)
+    assert world.stood_still() == 0.0                # standing still starts again here
+    run(world, 10, start_step=round(world.time / DT))
+    assert world.stood_still() == pytest.approx(1.0)
+    assert world.time == pytest.approx(before_time + 1.0)
+    assert world.results()['delivered'] == 1 and world.results()['requested'] == 1
+
+    # the next package gets a fresh id; the default pose is the start's (the pickup)
+    assert world.add_request(2, 1.0, 900.0).package_id == 4
+    assert world.reset() == [4]
+    fresh = make_world()
+    assert (world.x, world.y, world.theta) == (fresh.x, fresh.y, fresh.theta)
+    with pytest.raises(ValueError, match='finite'):
+        world.reset((math.nan, 0.0, 0.0))
+
+
 def test_pickup_refused_when_already_carrying():
     world = make_world()
     world.add_request(1, 1.0, 100.0)
@@ -311,8 +351,8 @@ def test_results_are_stable_text():
 
 
 def test_random_generator_is_seeded_and_in_range():
-    a = w.RandomRequests(TRACK.houses, seed=5)
-    b = w.RandomRequests(TRACK.houses, seed=5)
+    a = RandomRequests(TRACK.houses, seed=5)
+    b = RandomRequests(TRACK.houses, seed=5)
     draws = [a.draw() for _ in range(300)]
     assert draws == [b.draw() for _ in range(300)]
     assert {h for h, _, _ in draws} == {1, 2, 3}
@@ -320,8 +360,8 @@ def test_random_generator_is_seeded_and_in_range():
     assert all(100 <= s <= 1500 and s == int(s) for _, _, s in draws)
     world = make_world()
     run(world, 10)
-    d = world.add_random(w.RandomRequests(TRACK.houses, seed=5))
-    house, delivery_time, slack = w.RandomRequests(TRACK.houses, seed=5).draw()
+    d = world.add_random(RandomRequests(TRACK.houses, seed=5))
+    house, delivery_time, slack = RandomRequests(TRACK.houses, seed=5).draw()
     p = world.packages[d.package_id]
     assert (p.house, p.delivery_time, p.deadline, p.source) == (
         house, delivery_time, 1.0 + slack, w.FROM_BUTTON)
