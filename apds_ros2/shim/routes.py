@@ -28,6 +28,7 @@ STATIC = {'/ui/': ('index.html', 'text/html; charset=utf-8'),
 _BUTTONS = {'/ui/add': c.ADD_RANDOM, '/ui/reset': c.RESET, '/ui/edf': c.SET_EDF,
             '/ui/fifo': c.SET_FCFS}
 
+
 class Endpoint(HttpApp, Protocol):
     """What the routes ask of the node (thread-safe: HTTP threads call it)."""
 

@@ -73,7 +73,6 @@ def raw_reply(status: int, reason: str, extra: str = '') -> bytes:
             f'Connection: close\r\n{extra}Content-Length: {len(body)}\r\n\r\n').encode() + body
 
 
-
 class HttpServer(ThreadingHTTPServer):
     """A threaded HTTP server: a pool of connection threads (grown on demand, up to
     ``max_connections``; beyond that a connection is answered 503), a read deadline on every
