@@ -132,11 +132,7 @@ class HttpServer(ThreadingHTTPServer):
         self._jobs.put((request, client_address))
 
     def _work(self) -> None:
-        while True:
-            job = self._jobs.get()
-            if job is None:
-                return
-            request, client_address = job
+        for request, client_address in iter(self._jobs.get, None):   # None: the pool ends
             try:
                 self.finish_request(request, client_address)
             except Exception:
