@@ -284,7 +284,7 @@ for _name, _summary, _module in (
         ('epsilon', 'why two thresholds: the AGV with eps1 = eps2 against the spec\'s 7/10 ft',
          'apds_ros2.analysis.epsilon'),
         ('sim', 'the ECS simulator alone, with its ros_shim HTTP endpoint and web page',
-         'apds_ros2.shim.sim_cli'),
+         'apds_ros2.tools.sim'),
         ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
          'apds_ros2.bridge.cli'),
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',

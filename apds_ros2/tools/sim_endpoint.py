@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from apds_ros2 import constants as c
+from apds_ros2.node_support import make_executor
 
 
 def second_domain() -> int:
@@ -36,13 +37,8 @@ class Spinner:
     """An executor (EventsExecutor by default) spinning ``nodes`` on a background thread."""
 
     def __init__(self, context: Context, nodes: Iterable[Node] = (),
-                 executor: str = 'events') -> None:
-        if executor == 'events':
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor(context=context)
-        else:
-            from rclpy.executors import SingleThreadedExecutor
-            self.executor = SingleThreadedExecutor(context=context)
+                 executor: str = c.EVENTS_EXECUTOR) -> None:
+        self.executor = make_executor(executor, context)
         self.nodes: list[Node] = []
         for node in nodes:
             self.add(node)

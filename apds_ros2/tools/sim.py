@@ -79,7 +79,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--seed', type=int, default=0, help='seed of the Add to Q generator')
     p.add_argument('--results', default='',
                    help='write the judge\'s results JSON here when the scenario ends')
-    p.add_argument('--executor', choices=('events', 'single'), default='events',
+    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
                    help="rclpy executor: 'events' (EventsExecutor, default) or 'single'")
     p.add_argument('--duration', type=float, default=math.inf,
                    help='stop by itself after this many wall seconds (default: run until '
@@ -98,10 +98,11 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
 
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
 
     from apds_ros2.ecs.node import EcsSimNode
+    from apds_ros2.node_support import make_executor
     from apds_ros2.shim.server import ShimServerNode
     from apds_ros2.system.bringup import config_dir
 
@@ -135,11 +136,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
                 print(f'{prog}: {exc}', file=sys.stderr)
                 return 2
             sim, shim = nodes
-            if args.executor == 'events':
-                from rclpy.experimental import EventsExecutor
-                executor = EventsExecutor(context=context)
-            else:
-                executor = SingleThreadedExecutor(context=context)
+            executor = make_executor(args.executor, context)
             for node in nodes:
                 executor.add_node(node)
             _announce(args, shim, sim)
