@@ -64,6 +64,21 @@ SS_GET_STATE: Final = '~/get_state_snapshot'   # GetSchedulerState
 SS_SET_STATE: Final = '~/load_state_snapshot'  # SetSchedulerState
 MANAGE_NODES: Final = '~/manage_nodes'         # ManageNodes
 IS_ACTIVE: Final = '~/is_active'               # std_srvs/Trigger
+SS_CHECKPOINT: Final = '~/checkpoint'          # SchedulerState topic, latched: the active
+                                               # SS's state, kept by the manager for recovery
+DS_LOAD_CHECKPOINT: Final = '~/load_checkpoint'  # SetDeliveryStatus: restore a restarted DS
+LIFECYCLE_CHANGE_STATE: Final = '~/change_state'  # lifecycle_msgs ChangeState (every node)
+LIFECYCLE_GET_STATE: Final = '~/get_state'        # lifecycle_msgs GetState (every node)
+LIFECYCLE_TRANSITION_EVENT: Final = '~/transition_event'  # lifecycle_msgs TransitionEvent
+
+
+def under(node: str, name: str) -> str:
+    """The absolute name ``/<node>/<name>`` a node's relative ``~/name`` resolves to, for
+    another node to reach it (no namespaces are used in the APDS)."""
+    if not name.startswith('~/'):
+        raise ValueError(f'{name!r} is not a node-relative name (~/...)')
+    return f'/{node}/{name[2:]}'
+
 
 # --- Course numbers (spec) ----------------------------------------------------------------
 EPSILON_1_FT: Final = 7.0

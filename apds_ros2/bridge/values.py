@@ -31,6 +31,7 @@ import re
 from collections import OrderedDict
 from typing import Any
 
+from apds_ros2 import algorithm
 from apds_ros2 import constants as c
 from apds_ros2.ecs.world import MAX_DELIVERY_TIME_S, MAX_QUEUE, MAX_TIME_S
 from apds_ros2.shim import protocol as p
@@ -39,7 +40,6 @@ from apds_ros2.track.geometry import Track
 POSE_LIMIT_FT = 1e5       # |x|, |y|, |e|: the course track spans ~800 ft; beyond is absurd
 ANGLE_LIMIT_RAD = 1e6     # |theta|: an unwrapped heading may grow, but not this far
 MAX_QUEUE_ENTRIES = MAX_QUEUE   # /request entries at most (the project simulator's bound)
-MAX_ALGORITHM_CHARS = 16  # an /algorithm value longer than this is refused unread
 JUMP_LIMIT_S = 60.0       # s of simulation time two successive readings may differ by
 RESTART_CONFIRM = 3       # readings running on from a clock that went back = a restart
 ID_MAP_LIMIT = 100_000    # ids of the current world remembered (oldest forgotten first)
@@ -120,12 +120,10 @@ def parse_algorithm(value: Any) -> str:
     look-alikes ('ＥＤＦ', 'ﬁfo') are refused rather than guessed."""
     if not isinstance(value, str):
         raise RefusedError(f'/algorithm is not a string: {show(value)}')
-    if len(value) > MAX_ALGORITHM_CHARS or not value.isascii():
-        raise RefusedError(f'/algorithm {show(value)} is not FCFS, FIFO or EDF')
-    try:
-        return p.algorithm_value(value)
-    except ValueError as exc:
-        raise RefusedError(str(exc)) from None
+    name, problem = algorithm.parse_algorithm(value)
+    if problem is not None:
+        raise RefusedError(f'/algorithm {show(value)} refused: {problem}')
+    return name
 
 
 def parse_queue(value: Any, track: Track) -> list[tuple[dict[str, Any], dict[str, Any]]]:

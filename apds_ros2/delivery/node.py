@@ -42,7 +42,7 @@ from apds_ros2.track.geometry import CCW, CW, Track, default_track, load_track
 _ACTION = {m.Action.STOP: AgvCommand.ACTION_STOP, m.Action.START: AgvCommand.ACTION_START,
            m.Action.TURN_AROUND: AgvCommand.ACTION_TURN_AROUND}
 _DIRECTION = {CCW: AgvCommand.DIRECTION_CCW, CW: AgvCommand.DIRECTION_CW, 0: 0}
-LOAD_CHECKPOINT = '~/load_checkpoint'   # SetDeliveryStatus: the manager restores a restarted DS
+LOAD_CHECKPOINT = c.DS_LOAD_CHECKPOINT  # SetDeliveryStatus: the manager restores a restarted DS
 MAX_SELECTIONS = 100                    # selections held for the machine at most
 
 

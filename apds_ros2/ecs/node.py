@@ -3,9 +3,9 @@
 Each control step k (simulation time t_k = k * step): the inputs received so far are already
 applied to the world; the world advances one step (none at k = 0); requests received on
 /addRequest in lockstep mode and the scenario's events due at t_k are applied; then the
-events, /request (on change and every request_period), /algorithm (at step 0 and on change),
-the pose, e(t), /clock and /time are published (each sample only if a reader has matched it),
-and in lockstep mode the tick of step k.
+events, /request (on change and every request_period), /algorithm (on change; it is first
+sent at construction, before step 0), the pose, e(t), /clock and /time are published (each
+sample only if a reader has matched it), and in lockstep mode the tick of step k.
 
 'realtime' mode steps on a wall timer of step / real_time_factor seconds. 'lockstep' mode
 steps as soon as every lockstep member has acked the previous step and every message it
@@ -249,6 +249,11 @@ class EcsSimNode(Node):
                 self, expected=cfg.lockstep_participants, ack_timeout_s=cfg.lockstep_ack_timeout,
                 on_dropped=self._on_dropped, on_progress=self._pump)
             self._coordinator.declare_own_topics(self._pubs)
+        # The simulator owns the algorithm: /algorithm (latched) goes out now, before step 0,
+        # so that the lifecycle manager activates the right SS at bring-up. In lockstep it is
+        # counted at step 0 like any output (docs/lockstep.md); step 0 does not send it again.
+        self._sent_algorithm = self.world.algorithm
+        self._send(self._pubs[c.ALGORITHM], String(data=self.world.algorithm))
         inputs = ((Float64, c.X_VELOCITY, self._on_x_velocity),
                   (Float64, c.Y_VELOCITY, self._on_y_velocity),
                   (Float64, c.ANGULAR_VELOCITY, self._on_angular_velocity),

@@ -28,6 +28,7 @@ from typing import Any
 import yaml
 
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import SPELLINGS, parse_algorithm
 from apds_ros2.ecs.world import FROM_SCENARIO, RandomRequests, World
 from apds_ros2.track.geometry import Track
 
@@ -130,9 +131,10 @@ class _Fields:
 
     def algorithm(self, key: str, default: str | None = None) -> str:
         v = self.data.get(key, default)
-        if v not in c.ALGORITHMS:
-            self.fail(key, f'must be one of {", ".join(c.ALGORITHMS)}, got {v!r}')
-        return v
+        value, problem = parse_algorithm(v)
+        if problem is not None:
+            self.fail(key, f'must be {SPELLINGS} (any case), got {v!r}')
+        return value
 
     def boolean(self, key: str, default: bool) -> bool:
         v = self.data.get(key, default)

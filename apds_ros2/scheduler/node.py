@@ -42,7 +42,7 @@ from apds_ros2.package import Package, package_problem
 from apds_ros2.qos import STATE, qos_for
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs
 
-CHECKPOINT = '~/checkpoint'     # SchedulerState, latched: the active SS's state, for recovery
+CHECKPOINT = c.SS_CHECKPOINT    # SchedulerState, latched: the active SS's state, for recovery
 
 
 class SchedulerNode(LifecycleNode):

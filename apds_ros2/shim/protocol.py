@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import parse_algorithm
 
 # --- type kinds and their names ------------------------------------------------------------
 FLOAT64 = 'Float64'
@@ -50,8 +51,6 @@ NUMBER_NAMES = frozenset(n for b in _NUMBER_BASES for n in (b, f'std_msgs/{b}'))
 COURSE_KEYS = ('delivery_time', 'deadline', 'locationX', 'locationY', 'houseNumber', 'id')
 ADD_REQUIRED = ('houseNumber', 'delivery_time', 'deadline')
 
-# Algorithm names a client may post on /algorithm (the course window's button says "FIFO").
-ALGORITHM_NAMES = {'FCFS': c.FCFS, 'FIFO': c.FCFS, 'EDF': c.EDF}
 
 VEHICLE_PREFIX = '/1/'     # a later course variant namespaces vehicle 1's topics
 MAX_ID = 2 ** 32 - 1       # ids and house numbers are uint32 in the ROS messages
@@ -327,11 +326,9 @@ _DIGITS = re.compile(r'^[0-9]{1,20}$')
 
 def algorithm_name(value: str) -> str:
     """FCFS or EDF from a posted /algorithm value ('FIFO' means FCFS)."""
-    text = str(value).strip()
-    # ASCII only: 'ﬁfo'.upper() is 'FIFO'.
-    name = ALGORITHM_NAMES.get(text.upper()) if text.isascii() else None
-    if name is None:
-        raise ProtocolError(400, f'unknown algorithm {show(value)} (FCFS, FIFO or EDF)')
+    name, problem = parse_algorithm(str(value))
+    if problem is not None:
+        raise ProtocolError(400, f'unknown algorithm {show(value)} ({problem})')
     return name
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import parse_algorithm
 
 if TYPE_CHECKING:
     from concurrent.futures import Future, ProcessPoolExecutor
@@ -122,12 +123,14 @@ def demo(argv: Sequence[str]) -> int:
                    help='skip the pictures (plots and diagram); the tables and graph.json are '
                         'still written')
     args = p.parse_args(argv)
-    algorithms = [a.strip().upper() for a in args.algorithms.split(',') if a.strip()]
+    algorithms = []
+    for a in (a for a in args.algorithms.split(',') if a.strip()):
+        value, problem = parse_algorithm(a)
+        if problem is not None:
+            p.error(f'unknown algorithm {a!r} ({problem}); use {", ".join(c.ALGORITHMS)}')
+        algorithms.append(value)
     if not algorithms:
         p.error('--algorithms names no algorithm')
-    for a in algorithms:
-        if a not in c.ALGORITHMS:
-            p.error(f'unknown algorithm {a!r}; use {", ".join(c.ALGORITHMS)}')
     from apds_ros2.report import table
     from apds_ros2.report.graph import GraphCapture, missing
     from apds_ros2.system.bringup import run_once

@@ -202,7 +202,8 @@ def test_an_algorithm_reply_is_exactly_fcfs_fifo_or_edf(data):
     if verdict == 'ok':
         assert value in c.ALGORITHMS
     if isinstance(text, str) and text:
-        plain = text.strip().upper() if text.isascii() and len(text) <= 16 else None
+        core = text.strip(' \t\r\n')   # apds_ros2.algorithm's one rule
+        plain = core.upper() if core.isascii() and len(text) <= 16 else None
         expected = {'FCFS': c.FCFS, 'FIFO': c.FCFS, 'EDF': c.EDF}.get(plain)
         assert (verdict, value) == (('ok', expected) if expected else ('refused', value)), text
 

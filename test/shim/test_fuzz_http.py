@@ -377,11 +377,14 @@ def test_numbers_and_strings_posted(ep, steady, data, path, name, value):
             text = decoded if isinstance(decoded, str) else value
         except (ValueError, RecursionError):
             pass
-        ok = name in p.ALIASES[p.STRING] and text.strip().isascii() and \
-            text.strip().upper() in p.ALGORITHM_NAMES
+        # apds_ros2.algorithm's one rule: <= 16 characters, ASCII, blanks ' \t\r\n' around
+        core = text.strip(' \t\r\n')
+        names = {'FCFS': c.FCFS, 'FIFO': c.FCFS, 'EDF': c.EDF}
+        ok = name in p.ALIASES[p.STRING] and len(text) <= 16 and core.isascii() and \
+            core.upper() in names
         assert (status == 200) == ok, (name, value, obj)
         if ok:
-            assert obj[name] == p.ALGORITHM_NAMES[text.strip().upper()]
+            assert obj[name] == names[core.upper()]
 
 
 def test_velocities_back_to_zero(ep):

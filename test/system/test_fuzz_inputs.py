@@ -16,12 +16,12 @@ from hypothesis import strategies as st
 
 from apds_interfaces.msg import DeliveryStatus, PackageRequest
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import parse_algorithm
 from apds_ros2.delivery import machine as dm
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.config import PARAMETERS, ConfigError, SimConfig
 from apds_ros2.ecs.node import MAX_SCENARIO_REQUESTS, checked_config, load_inputs
 from apds_ros2.ecs.scenario import ScenarioError, ScenarioRunner, parse_scenario
-from apds_ros2.manager.node import parse_algorithm
 from apds_ros2.messages import (
     message_problem,
     package_from_msg,

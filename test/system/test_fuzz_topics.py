@@ -42,11 +42,12 @@ from apds_interfaces.msg import (
 )
 from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import parse_algorithm
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.node import EcsSimNode
 from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.lockstep.participant import LockstepParticipant
-from apds_ros2.manager.node import LifecycleManagerNode, parse_algorithm
+from apds_ros2.manager.node import LifecycleManagerNode
 from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.edf_node import EdfSchedulerNode
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
@@ -581,7 +582,7 @@ def test_algorithm_topic_into_the_manager(context, spinning):
     ss = {c.FCFS: FcfsSchedulerNode(context=context), c.EDF: EdfSchedulerNode(context=context)}
     manager = LifecycleManagerNode(context=context, parameter_overrides=[
         Parameter('node_names', value=[c.SS_FCFS_NODE, c.SS_EDF_NODE]),
-        Parameter('algorithm', value=c.FCFS), Parameter('heartbeat_period', value=0.0)])
+        Parameter('heartbeat_period', value=0.0)])
     sender = Node('fuzz_algorithm_sender', context=context)
     refusals: list[SimEvent] = []
     lock = threading.Lock()
@@ -591,6 +592,7 @@ def test_algorithm_topic_into_the_manager(context, spinning):
             refusals.append(ev)
     sender.create_subscription(SimEvent, c.APDS_EVENTS, on_event, qos_for(c.APDS_EVENTS))
     pub = sender.create_publisher(String, c.ALGORITHM, qos_for(c.ALGORITHM))
+    pub.publish(String(data=c.FCFS))   # latched, as the simulator's: the SS bring-up activates
     spinning.add(*ss.values(), manager, sender)
     wait_until(lambda: manager.active, 'the manager to bring the SS nodes up')
     wait_until(lambda: pub.get_subscription_count() >= 1 and sender.count_publishers(
