@@ -137,11 +137,12 @@ def run_through_bridge(ctx: Context, scenario: str, algorithm: str = '',
     direct = run_offline(OfflineOptions(scenario=scenario, algorithm=algorithm))
     port = free_port()
     with apds_with_bridge(ctx, f'http://127.0.0.1:{port}', algorithm) as (system, bridge):
-        wait(lambda: system.manager.active, 20, 'the APDS to come up')
-        assert bridge.link.state == WAITING             # no simulator yet: it waits
+        wait(lambda: bridge.link.state == WAITING, 20, 'the bridge waiting')  # no simulator yet
+        assert not system.manager.active   # nor the APDS: the simulator names the SS to activate
         with sim_endpoint(scenario=scenario, rtf=DELIVERY_RTF, port=port,
                           domain_id=second_domain(), sim_params={'algorithm': algorithm},
                           shim_params={'flush_period': 0.001}) as ep:
+            wait(lambda: system.manager.active, 20, 'the APDS to come up')
             assert ep.sim.wait_finished(timeout=timeout), 'the run did not finish'
             results = ep.sim.results()
             stats = bridge.stats()
@@ -188,15 +189,16 @@ def test_table1_through_the_bridge(ctx, algorithm):
     check_agreement(*run_through_bridge(ctx, '', algorithm, timeout=400.0))
 
 
-def test_simulator_in_edf_switches_an_apds_started_in_fcfs(ctx, tmp_path):
-    # The bridge hands over /algorithm before the first step (settle_period), so the APDS
-    # has switched before its delivery service first reports the AGV available.
+def test_simulator_in_edf_brings_the_apds_up_in_edf(ctx, tmp_path):
+    # The bridge hands over /algorithm (latched) before the first step (settle_period), so the
+    # manager activates the EDF SS before the delivery service first reports the AGV available.
     scenario = scenario_file(tmp_path / 'one.yaml', SMALL[:1], algorithm='EDF', max_time=300.0)
     port = free_port()
     with apds_with_bridge(ctx, f'http://127.0.0.1:{port}') as (system, _bridge):
-        wait(lambda: system.manager.active, 20, 'the APDS to come up')
         with sim_endpoint(scenario=scenario, rtf=RTF, port=port,
                           domain_id=second_domain()) as ep:
+            wait(lambda: system.manager.active, 20, 'the APDS to come up')
+            assert system.manager.algorithm == c.EDF and system.manager.switches == 0
             assert ep.sim.wait_finished(timeout=60), 'the run did not finish'
             results = ep.sim.results()
         assert system.ss_edf.active and not system.ss_fcfs.active

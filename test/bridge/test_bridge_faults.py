@@ -238,9 +238,9 @@ def test_the_endpoint_closed_mid_delivery_and_reopened_loses_nothing(context, tm
     scenario = scenario_file(tmp_path / 'one.yaml', one, max_time=600.0)
     port = free_port()
     with apds_with_bridge(context, f'http://127.0.0.1:{port}') as (system, bridge, listener):
-        wait(lambda: system.manager.active, 30, 'the APDS to come up')
         with sim_endpoint(scenario=scenario, rtf=RTF, port=port,
                           domain_id=second_domain()) as ep:
+            wait(lambda: system.manager.active, 30, 'the APDS to come up')
             wait(lambda: ds_phase(system)[0] is Phase.DELIVERING, 90, 'the AGV at the house')
             ep.shim.close()                   # the AGV stands at the house: it cannot drift
             wait(lambda: bridge.link.state == LOST, 5, 'the bridge to notice')
