@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from apds_interfaces.msg import DeliveryStatus, PackageRequest
 from apds_ros2 import constants as c
+from apds_ros2.algorithm import parse_algorithm
 from apds_ros2.delivery import machine as dm
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.config import PARAMETERS, ConfigError, SimConfig, checked_config
@@ -26,7 +27,6 @@ from apds_ros2.ecs.scenario import (
     load_inputs,
     parse_scenario,
 )
-from apds_ros2.manager.node import parse_algorithm
 from apds_ros2.messages import (
     message_problem,
     package_from_msg,
