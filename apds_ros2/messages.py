@@ -5,10 +5,16 @@ from __future__ import annotations
 
 import math
 
-from apds_interfaces.msg import DeliveryStatus, PackageRequest, SchedulerState
+from apds_interfaces.msg import AgvCommand, DeliveryStatus, PackageRequest, SchedulerState
+from apds_ros2.agv import commands
 from apds_ros2.delivery import machine as dm
 from apds_ros2.package import NO_PACKAGE, Package, package_problem
-from apds_ros2.scheduler.machine import SsSnapshot
+from apds_ros2.scheduler.machine import DsView, SsSnapshot
+from apds_ros2.track.geometry import CCW, CW
+
+_ACTION = {dm.Action.STOP: AgvCommand.ACTION_STOP, dm.Action.START: AgvCommand.ACTION_START,
+           dm.Action.TURN_AROUND: AgvCommand.ACTION_TURN_AROUND}
+_DIRECTION = {CCW: AgvCommand.DIRECTION_CCW, CW: AgvCommand.DIRECTION_CW, 0: 0}
 
 
 def package_from_msg(msg: PackageRequest) -> Package:
@@ -38,6 +44,24 @@ def snapshot_from_msg(msg: SchedulerState) -> SsSnapshot:
     return SsSnapshot(pending=tuple(package_from_msg(p) for p in msg.pending),
                       dispatched_ids=tuple(int(i) for i in msg.dispatched_ids),
                       agv_available=bool(msg.agv_available))
+
+
+def command_from_msg(msg: AgvCommand) -> commands.Command:
+    """What the AGV's command rule reads of an AgvCommand."""
+    return commands.Command(seq=int(msg.seq), action=int(msg.action), time=float(msg.time))
+
+
+def command_to_msg(k: dm.Command, t: float) -> AgvCommand:
+    """A DS command as sent on /apds/cmd at sim time ``t``."""
+    return AgvCommand(action=_ACTION[k.action], direction=_DIRECTION[k.direction],
+                      target_x=k.target_x, target_y=k.target_y, package_id=k.package_id,
+                      seq=k.seq, time=t)
+
+
+def ds_view_from_msg(msg: DeliveryStatus) -> DsView:
+    """What the SS reads of the DS's status."""
+    return DsView(phase=str(msg.phase), package_id=int(msg.package_id),
+                  waiting_id=int(msg.waiting.id), announced=bool(msg.announced))
 
 
 def status_msg(s: dm.DsState, t: float) -> DeliveryStatus:

@@ -9,6 +9,15 @@ Stillness is judged from the pose the ECS reports (unchanged between two ticks),
 when the stop was commanded, because the ECS counts delivery_time from when the AGV really
 stood still. A /delivered the ECS did not act on (the id still queued) is sent again.
 
+Recovery (docs/reliability.md) is decided here too. A selection is taken once (``offer``): a
+repeat of the package on board, kept or held is ignored, and one that has left the ECS queue
+(delivered) or comes when ``max_held`` already wait is refused, and the DS, at the station,
+says "available" again so that the SS does not wait for it. The held selections go in one
+per reaction, when the machine can keep one. The stall watchdog: when the AGV stands still
+for ``stall_after`` s on a leg it should be driving (a restarted AGV waits for a command), the
+leg's command is issued again, planned from where the AGV is; when it keeps moving at a
+house, the stop is.
+
 Pure: state + inputs -> next state + outputs; the track is read-only data.
 """
 
@@ -38,6 +47,13 @@ class Action(StrEnum):
     TURN_AROUND = 'turn_around'
 
 
+class Verdict(StrEnum):
+    """What became of an offered selection."""
+
+    TAKEN = 'taken'
+    REPEAT = 'repeat'     # the package on board, kept or held: already taken
+    GONE = 'gone'         # it has left the ECS queue (delivered)
+    FULL = 'full'         # max_held selections already wait
 
 
 @dataclass(frozen=True)
@@ -46,6 +62,8 @@ class DsParams:
     still_tolerance: float = 1e-6                 # ft and rad: pose unchanged = standing still
     resend_after: float = 1.0                     # s: re-send /delivered if still queued
     max_reports: int = 5                          # /delivered sends before giving up
+    stall_after: float = 2.0                      # s: a leg's command again (the watchdog)
+    max_held: int = 100                           # selections held for the machine at most
 
 
 @dataclass(frozen=True)
@@ -66,7 +84,7 @@ class DsInputs:
     x: float                                   # ft
     y: float                                   # ft
     theta: float                               # rad
-    selection: Package | None = None           # from the SS, when one arrived
+    selection: Package | None = None           # from the SS, unguarded (else ``offer`` it)
     queue_ids: frozenset[int] | None = None    # ids in the ECS queue, when /request arrived
 
 
@@ -77,6 +95,7 @@ class DsOutputs:
     delivered: tuple[int, float] | None = None  # (id, time) to report
     available: bool | None = None              # to tell the SS
     problem: str | None = None                 # something the node should log as an error
+    reissued: str | None = None                # the watchdog issued cmd again: why
 
 
 @dataclass(frozen=True)
@@ -93,6 +112,13 @@ class DsState:
     delivered_count: int = 0
     last_delivered_id: int = NO_PACKAGE
     seq: int = 0
+    # Not in a checkpoint: what the DS heard and the watchdog's clocks.
+    held: tuple[Package, ...] = ()       # selections taken, not yet fed to the phases
+    known_queue: frozenset[int] = frozenset()   # the latest ECS queue's ids
+    gone: frozenset[int] = frozenset()   # ids seen queued, then not
+    reannounce: bool = False             # a selection was refused: say "available" again
+    unsettled_since: float | None = None   # the AGV has not done what the phase needs since
+    reissued_at: float | None = None     # the watchdog's last command
 
 
 def plan(track: Track, x: float, y: float, theta: float,
@@ -103,6 +129,49 @@ def plan(track: Track, x: float, y: float, theta: float,
     direction, _ = track.shorter_direction(here.s, there.s)
     going = track.travel_direction(here.s, theta)
     return (Action.START if going == direction else Action.TURN_AROUND), direction
+
+
+def offer(state: DsState, selection: Package,
+          params: DsParams) -> tuple[DsState, Verdict]:
+    """A selection from the SS, as it arrives: held for the phases, or why not."""
+    s, pid = state, selection.id
+    if ((s.package is not None and pid == s.package.id)
+            or (s.waiting is not None and pid == s.waiting.id)
+            or any(q.id == pid for q in s.held)):
+        return s, Verdict.REPEAT
+    if pid == s.last_delivered_id or pid in s.gone:
+        return replace(s, reannounce=True), Verdict.GONE
+    if len(s.held) >= params.max_held:
+        return replace(s, reannounce=True), Verdict.FULL
+    return replace(s, held=(*s.held, selection)), Verdict.TAKEN
+
+
+def refusal(verdict: Verdict, package_id: int, params: DsParams) -> str:
+    """What to say of a selection ``offer`` did not take."""
+    if verdict is Verdict.REPEAT:
+        return f'selection of package {package_id} repeated: already taken'
+    return f'ignored selection of package {package_id}: ' + (
+        'it has left the ECS queue (delivered)' if verdict is Verdict.GONE else
+        f'{params.max_held} selections already wait')
+
+
+def see_queue(state: DsState, ids: frozenset[int]) -> DsState:
+    """An ECS queue, as it arrives: the ids that left it are gone (until queued again, as a
+    bridge's course simulator may do). Idempotent."""
+    gone = (state.gone | (state.known_queue - ids)) - ids
+    return replace(state, gone=gone, known_queue=ids)
+
+
+def activated(state: DsState) -> DsState:
+    """On activation the watchdog starts afresh."""
+    return replace(state, unsettled_since=None, reissued_at=None)
+
+
+def resumed(old: DsState, new: DsState) -> DsState:
+    """``new`` (fresh, or a loaded checkpoint) with what ``old`` heard of the queue and owes
+    the SS; the selections held are dropped (the SS sends a lost one again)."""
+    return replace(new, known_queue=old.known_queue, gone=old.gone, reannounce=old.reannounce,
+                   unsettled_since=old.unsettled_since, reissued_at=old.reissued_at)
 
 
 def react(state: DsState, inp: DsInputs, track: Track,
@@ -117,20 +186,63 @@ def react(state: DsState, inp: DsInputs, track: Track,
         still_since = None
     s = replace(state, last_pose=pose, last_t=inp.t, still_since=still_since)
     problem = None
-    if inp.selection is not None:
+    selection = inp.selection
+    if selection is None and s.held and s.waiting is None:   # one per reaction, if kept
+        selection, s = s.held[0], replace(s, held=s.held[1:])
+    if selection is not None:
         if s.phase is Phase.AT_STATION and s.package is None and s.waiting is None:
-            s = replace(s, waiting=inp.selection)
+            s = replace(s, waiting=selection)
         elif s.waiting is None:
-            s = replace(s, waiting=inp.selection)
-            problem = (f'selection {inp.selection.id} arrived during a delivery; '
-                       'kept for after it')
-        else:
-            problem = (f'selection {inp.selection.id} dropped: selection '
+            s = replace(s, waiting=selection)
+            problem = f'selection {selection.id} arrived during a delivery; kept for after it'
+        else:   # only a selection given to react itself, not offered
+            problem = (f'selection {selection.id} dropped: selection '
                        f'{s.waiting.id} is already waiting')
+    if inp.queue_ids is not None:
+        s = see_queue(s, inp.queue_ids)
     s, out = _PHASES[s.phase](s, inp, track, params)
+    if out.cmd is None:
+        s, out = _watchdog(s, inp, track, params, out)
+    if (out.available is None and s.reannounce and s.phase is Phase.AT_STATION
+            and s.package is None and s.waiting is None and not s.held):
+        out = replace(out, available=True)
+    if s.reannounce:
+        s = replace(s, reannounce=False)
     if problem is not None:
         out = replace(out, problem=f'{out.problem}; {problem}' if out.problem else problem)
     return s, out
+
+
+def _watchdog(s: DsState, inp: DsInputs, track: Track, params: DsParams,
+              out: DsOutputs) -> tuple[DsState, DsOutputs]:
+    """The leg's command again when the AGV does not do what the phase needs."""
+    if s.phase is Phase.DELIVERING:
+        stalled = s.still_since is None       # should stand, keeps moving
+    elif s.phase is Phase.TO_HOUSE or s.phase is Phase.RETURNING:
+        stalled = s.still_since is not None   # should drive, stands
+    else:
+        stalled = False
+    if not stalled:
+        return (s if s.unsettled_since is None else replace(s, unsettled_since=None)), out
+    since = inp.t if s.unsettled_since is None else s.unsettled_since
+    if since != s.unsettled_since:
+        s = replace(s, unsettled_since=since)
+    if inp.t - since < params.stall_after - 1e-9 or (
+            s.reissued_at is not None and inp.t - s.reissued_at < params.stall_after):
+        return s, out
+    if s.phase is Phase.DELIVERING:
+        action, direction = Action.STOP, 0
+        target = (s.package.location_x, s.package.location_y)
+    else:
+        target = ((s.package.location_x, s.package.location_y) if s.package else
+                  (track.pickup.x, track.pickup.y))
+        action, direction = plan(track, inp.x, inp.y, inp.theta, *target)
+    pid = s.package.id if s.package else NO_PACKAGE
+    s, cmd = _command(replace(s, reissued_at=inp.t), action, direction, *target, pid)
+    why = (f'the AGV {"keeps moving at the house" if action is Action.STOP else "stands"} '
+           f'in phase {s.phase.value} since t={since:.1f} s: '
+           f'{action.value} issued again at t={inp.t:.1f} s')
+    return s, replace(out, cmd=cmd, reissued=why)
 
 
 def _same(a: tuple[float, float, float], b: tuple[float, float, float], tol: float) -> bool:

@@ -7,6 +7,14 @@ selection is made only when the AGV is available, and a selected package is neve
 again. Mode is *serving* while a selected package is out for delivery, *idle* otherwise;
 *pending* counts the packages waiting.
 
+Recovery (docs/reliability.md) is decided here too, from two more inputs: the DS's status
+(``DsView``) and the latest ECS queue seen. While the DS says it is idle at the station, a
+package this SS dispatched that is still queued was lost on the way (the DS was down) and is
+sent again; and if nothing dispatched is queued but the SS thinks the AGV busy, the DS's
+"available" came while this SS was down, and the AGV is taken as available. Both wait
+``resend_after`` s (the DS's word may still be coming). Without those inputs (the offline
+composition) neither ever happens.
+
 The machine holds its own state (a heap would be costly to copy each tick) but does no I/O
 and reads no clock: ``react(inputs) -> outputs`` is its whole interface, plus snapshots for
 the hand-over between the FCFS and EDF nodes.
@@ -19,7 +27,8 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from apds_ros2 import constants as c
-from apds_ros2.package import Package
+from apds_ros2.delivery.machine import Phase
+from apds_ros2.package import NO_PACKAGE, Package, package_problem
 from apds_ros2.scheduler.policies import KEYS, HeapOrder
 
 
@@ -29,12 +38,29 @@ class SsMode(StrEnum):
 
 
 @dataclass(frozen=True)
+class DsView:
+    """What the SS reads of the DS's status (apds_interfaces/DeliveryStatus)."""
+
+    phase: str                       # a delivery.machine.Phase value
+    package_id: int = NO_PACKAGE     # on board
+    waiting_id: int = NO_PACKAGE     # a selection the DS keeps
+    announced: bool = False          # it said "available" since arriving at the station
+
+    @property
+    def idle_at_station(self) -> bool:
+        return (self.phase == Phase.AT_STATION and self.package_id == NO_PACKAGE
+                and self.waiting_id == NO_PACKAGE)
+
+
+@dataclass(frozen=True)
 class SsInputs:
     """One tick's inputs; None means the input is absent this tick."""
 
     t: float                                   # s, simulation time of the tick
     queue: Sequence[Package] | None = None     # the ECS queue, when /request arrived
     available: bool | None = None              # the DS's availability, when it arrived
+    ds: DsView | None = None                   # the DS's status, when it arrived
+    seen: Sequence[Package] | None = None      # the latest ECS queue, unchecked, when one came
 
 
 @dataclass(frozen=True)
@@ -44,6 +70,9 @@ class SsOutputs:
     withdrawn: tuple[int, ...] = ()     # waiting packages that left the ECS queue unselected
     pending: int = 0
     mode: SsMode = SsMode.IDLE
+    resent: Package | None = None       # a dispatched package the DS never took, sent again
+    assumed_available: bool = False     # the AGV taken as available from the DS's status
+    reacted: bool = True                # False: nothing to do, the state is as it was
 
 
 @dataclass(frozen=True)
@@ -60,9 +89,14 @@ class SchedulerMachine:
     """The SS machine under one policy (``constants.FCFS`` or ``constants.EDF``)."""
 
     algorithm: str
+    resend_after: float = 1.0           # s: recovery waits this long for the DS's word
     agv_available: bool = False
     dispatched: set[int] = field(default_factory=set)
     order: HeapOrder = field(init=False)
+    ds: DsView | None = None            # the DS's latest status
+    seen: tuple[Package, ...] = ()      # the latest ECS queue, unchecked
+    sent_at: dict[int, float] = field(default_factory=dict)   # id -> t this SS (re)sent it
+    active_since: float | None = None   # t of the first reaction since activation
 
     def __post_init__(self) -> None:
         if self.algorithm not in KEYS:
@@ -90,15 +124,71 @@ class SchedulerMachine:
             self.agv_available = inp.available
         return arrived, withdrawn
 
+    def activated(self) -> None:
+        """Activation starts the recovery clocks afresh: what was sent before counts as sent
+        at the first reaction from now on."""
+        self.sent_at, self.active_since = {}, None
+
     def react(self, inp: SsInputs) -> SsOutputs:
-        arrived, withdrawn = self.observe(inp)
+        t = inp.t
+        if inp.ds is not None:
+            self.ds = inp.ds
+        if inp.seen is not None:
+            self.seen = tuple(inp.seen)
+        if self.active_since is None:
+            self.active_since = t
+        lost = self._lost_selection(t)
+        available = inp.available
+        assumed = lost is None and self._availability_lost(t, available)
+        if assumed:
+            available = True
+        if lost is None and inp.queue is None and available is None and not (
+                self.agv_available and self.pending):
+            return SsOutputs(pending=self.pending, mode=self.mode, reacted=False)
+        # Sending a lost selection again is this tick's selection: none is made.
+        arrived, withdrawn = self.observe(replace(inp, available=(
+            False if lost is not None else available)))
         selected = None
         if self.agv_available and self.pending:
             selected = self.order.pop()
             self.dispatched.add(selected.id)
             self.agv_available = False
+        for p in (lost, selected):
+            if p is not None:
+                self.sent_at[p.id] = t
         return SsOutputs(selected=selected, arrived=tuple(arrived), withdrawn=tuple(withdrawn),
-                         pending=self.pending, mode=self.mode)
+                         pending=self.pending, mode=self.mode, resent=lost,
+                         assumed_available=assumed)
+
+    # --- recovery -------------------------------------------------------------------------
+    def _waited(self, since: float, t: float) -> bool:
+        return t - since >= self.resend_after - 1e-9
+
+    def _lost_selection(self, t: float) -> Package | None:
+        """A package this SS dispatched that the DS never took, or None.
+
+        Only while the DS says it is idle at the station (nothing on board, nothing kept):
+        then a dispatched package still in the ECS queue cannot be on its way, unless it was
+        sent less than ``resend_after`` ago (the DS's word about it may still be coming; a
+        package dispatched before this SS was active counts as sent when it became active).
+        """
+        if self.ds is None or not self.ds.idle_at_station:
+            return None
+        for p in sorted(self.seen, key=lambda p: p.id):
+            if (p.id in self.dispatched and package_problem(p) is None
+                    and self._waited(self.sent_at.get(p.id, self.active_since), t)):
+                return p
+        return None
+
+    def _availability_lost(self, t: float, available: bool | None) -> bool:
+        """The DS waits at the station, has said so, and nothing this SS dispatched is still
+        queued, yet this SS thinks the AGV busy: the DS's word came while this SS was down
+        (a restarted SS loads a checkpoint taken before it)."""
+        ds = self.ds
+        if (self.agv_available or available is not None or ds is None or not ds.announced
+                or not ds.idle_at_station or not self._waited(self.active_since, t)):
+            return False
+        return not any(p.id in self.dispatched for p in self.seen)
 
     def _take_queue(self, queue: Iterable[Package], t: float) -> tuple[list[Package], list[int]]:
         present: set[int] = set()
@@ -121,9 +211,17 @@ class SchedulerMachine:
                           agv_available=self.agv_available)
 
     def load(self, snap: SsSnapshot) -> None:
-        """Replace this machine's state by ``snap`` (the outgoing SS's)."""
-        self.order = HeapOrder(KEYS[self.algorithm])
+        """Replace this machine's state by ``snap`` (the outgoing SS's); ValueError, and the
+        state left as it was, if no SS could have been in it."""
+        bad = [p.id for p in snap.pending if package_problem(p) is not None]
+        if bad:
+            raise ValueError(f'waiting package(s) {bad[:5]} cannot be scheduled')
+        both = {p.id for p in snap.pending} & set(snap.dispatched_ids)
+        if both:   # selected again, they could be delivered twice
+            raise ValueError(f'package(s) {sorted(both)[:5]} both waiting and dispatched')
+        order = HeapOrder(KEYS[self.algorithm])
         for p in snap.pending:
-            self.order.push(p)
+            order.push(p)          # ValueError on an id twice
+        self.order = order
         self.dispatched = set(snap.dispatched_ids)
         self.agv_available = snap.agv_available

@@ -14,7 +14,7 @@ still in the ECS queue was lost on the way, and is selected again (the DS ignore
 
 from __future__ import annotations
 
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import String
 
 from apds_interfaces.msg import (
@@ -22,15 +22,14 @@ from apds_interfaces.msg import (
     DeliveryStatus,
     LockstepAck,
     PackageQueue,
-    PackageRequest,
     SchedulerState,
     Selection,
 )
 from apds_interfaces.srv import GetSchedulerState, SetSchedulerState
 from apds_ros2 import constants as c
-from apds_ros2.lockstep.join import JOIN_SETTLE_PARAMETER, join_when_settled
-from apds_ros2.lockstep.participant import LockstepParticipant
+from apds_ros2.lifecycle_node import ApdsLifecycleNode
 from apds_ros2.messages import (
+    ds_view_from_msg,
     message_problem,
     package_from_msg,
     package_to_msg,
@@ -38,14 +37,14 @@ from apds_ros2.messages import (
     snapshot_to_msg,
 )
 from apds_ros2.node_support import declare, guarded
-from apds_ros2.package import Package, package_problem
-from apds_ros2.qos import STATE, qos_for
-from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs
+from apds_ros2.package import Package
+from apds_ros2.qos import STATE
+from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs
 
 CHECKPOINT = '~/checkpoint'     # SchedulerState, latched: the active SS's state, for recovery
 
 
-class SchedulerNode(LifecycleNode):
+class SchedulerNode(ApdsLifecycleNode):
     """An SS node under ``ALGORITHM``; subclasses name the policy and the node."""
 
     ALGORITHM = ''
@@ -53,44 +52,42 @@ class SchedulerNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        self._lockstep = declare(self, 'lockstep', False,
-                                 'React to the simulator\'s lockstep ticks instead of /time.')
-        self._join_settle = declare(self, *JOIN_SETTLE_PARAMETER, low=0.0)
         self._resend_after = declare(
             self, 'resend_after', 1.0, 's: select again a package dispatched this long ago '
             'that the DS, idle at the station, never took', low=0.0)
-        self._machine = SchedulerMachine(self.ALGORITHM)
+        self._machine = self._new_machine()
+        # Inputs heard since the last reaction (None: none came).
         self._queue: list[Package] | None = None
         self._available: bool | None = None
-        self._gate: LockstepParticipant | None = None
-        self._pub = None
+        self._seen: list[Package] | None = None       # the latest ECS queue, unchecked
+        self._ds: DsView | None = None                # the DS's latest status
         self._ready_pub = None
         self._checkpoint_pub = None
         self._algorithm_seen = False
         self._switch_step = False                     # the last step brought /algorithm
-        self._snapshot_srvs = []
         self._bad_ids: set[int] = set()
-        self._last_queue: list[PackageRequest] = []   # the latest ECS queue, raw
-        self._ds: DeliveryStatus | None = None        # the DS's latest status
-        self._sent_at: dict[int, float] = {}          # id -> sim time this node (re)sent it
-        self._active_since: float | None = None       # sim time of the first step active
         self._checkpoint_key: tuple | None = None
         self._last_t = 0.0                            # sim time of the last reaction
         self.resent = 0                               # selections sent again (recovery)
 
+    def _new_machine(self) -> SchedulerMachine:
+        return SchedulerMachine(self.ALGORITHM, resend_after=self._resend_after)
+
+    @property
+    def buffered(self) -> bool:
+        """A queue and an availability heard and not yet reacted to (read by tests)."""
+        return self._queue is not None and self._available is not None
+
     # --- lifecycle ------------------------------------------------------------------------
     @guarded
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._machine = SchedulerMachine(self.ALGORITHM)
-        self._pub = self.create_lifecycle_publisher(Selection, c.SELECTED, qos_for(c.SELECTED))
-        self._ready_pub = self.create_publisher(LockstepAck, c.SS_READY, qos_for(c.SS_READY))
-        self._checkpoint_pub = self.create_publisher(SchedulerState, CHECKPOINT, STATE)
-        self._snapshot_srvs = [
-            self.create_service(GetSchedulerState, c.SS_GET_STATE, self._get_state),
-            self.create_service(SetSchedulerState, c.SS_SET_STATE, self._set_state),
-        ]
-        gate = LockstepParticipant(self, lockstep=self._lockstep, on_step=self._on_step,
-                                   idle=self._idle)
+        self._machine = self._new_machine()
+        self.lifecycle_publishers([(c.SELECTED, Selection)])
+        self._ready_pub = self.plain_publisher(LockstepAck, c.SS_READY)
+        self._checkpoint_pub = self.plain_publisher(SchedulerState, CHECKPOINT, STATE)
+        self.service(GetSchedulerState, c.SS_GET_STATE, self._get_state)
+        self.service(SetSchedulerState, c.SS_SET_STATE, self._set_state)
+        gate = self.make_gate(self._on_step, idle=self._idle)
         inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
                   gate.subscribe(Availability, c.AVAILABLE, self._on_available),
                   gate.subscribe(DeliveryStatus, c.DS_STATE, self._on_ds_status)]
@@ -98,14 +95,13 @@ class SchedulerNode(LifecycleNode):
             # The manager switches SS nodes between steps: it waits for our word that we are
             # done with the step in which /algorithm changed.
             inputs.append(gate.subscribe(String, c.ALGORITHM, self._on_algorithm))
-        self._gate = gate
-        join_when_settled(self, gate, inputs, self._join_settle)
+        self.join_when_settled(inputs)
         self.get_logger().info(f'configured: {self.ALGORITHM} scheduling service')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._queue, self._available = None, None
-        self._sent_at, self._active_since = {}, None
+        self._machine.activated()
         self.get_logger().info(
             f'active: {self.ALGORITHM} with {self._machine.pending} waiting, '
             f'AGV {"available" if self._machine.agv_available else "busy"}')
@@ -123,31 +119,9 @@ class SchedulerNode(LifecycleNode):
         self.get_logger().info(f'inactive: {self._machine.pending} waiting handed over')
         return super().on_deactivate(state)
 
-    @guarded
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    @guarded
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
     def _teardown(self) -> None:
-        if self._gate is not None:
-            self._gate.close()
-            self._gate = None
-        for srv in self._snapshot_srvs:
-            self.destroy_service(srv)
-        self._snapshot_srvs = []
-        for pub in (self._pub, self._ready_pub, self._checkpoint_pub):
-            if pub is not None:
-                self.destroy_publisher(pub)
-        self._pub = self._ready_pub = self._checkpoint_pub = None
-
-    @property
-    def active(self) -> bool:
-        return self._pub is not None and self._pub.is_activated
+        super()._teardown()
+        self._ready_pub = self._checkpoint_pub = None
 
     # --- hand-over services -----------------------------------------------------------------
     def _get_state(self, request: GetSchedulerState.Request,
@@ -161,14 +135,7 @@ class SchedulerNode(LifecycleNode):
             response.success, response.message = False, 'refused: node is active'
             return response
         try:
-            snap = snapshot_from_msg(request.state)
-            bad = [p.id for p in snap.pending if package_problem(p) is not None]
-            if bad:
-                raise ValueError(f'waiting package(s) {bad[:5]} cannot be scheduled')
-            both = {p.id for p in snap.pending} & set(snap.dispatched_ids)
-            if both:   # selected again, they could be delivered twice
-                raise ValueError(f'package(s) {sorted(both)[:5]} both waiting and dispatched')
-            self._machine.load(snap)
+            self._machine.load(snapshot_from_msg(request.state))
         except ValueError as exc:
             response.success, response.message = False, f'refused: {exc}'
             return response
@@ -179,7 +146,7 @@ class SchedulerNode(LifecycleNode):
 
     # --- inputs and reaction ----------------------------------------------------------------
     def _on_queue(self, msg: PackageQueue) -> None:
-        self._last_queue = list(msg.packages)
+        self._seen = [package_from_msg(p) for p in msg.packages]
         if not self.active:
             return
         queue = []
@@ -197,7 +164,7 @@ class SchedulerNode(LifecycleNode):
             self._available = bool(msg.available)
 
     def _on_ds_status(self, msg: DeliveryStatus) -> None:
-        self._ds = msg
+        self._ds = ds_view_from_msg(msg)
 
     def _on_algorithm(self, msg: String) -> None:
         self._algorithm_seen = True
@@ -221,83 +188,37 @@ class SchedulerNode(LifecycleNode):
         self._last_t = t
         if not self.active:
             return
-        if self._active_since is None:
-            self._active_since = t
-        lost = self._lost_selection(t)
-        if lost is None and self._availability_lost(t):
-            self._available = True
-        if lost is None and self._queue is None and self._available is None and not (
-                self._machine.agv_available and self._machine.pending):
-            return
-        # Sending a lost selection again is this step's selection: the machine makes none.
-        available = False if lost is not None else self._available
-        inp = SsInputs(t=t, queue=self._queue, available=available)
-        self._queue, self._available = None, None
+        inp = SsInputs(t=t, queue=self._queue, available=self._available, ds=self._ds,
+                       seen=self._seen)
+        self._queue, self._available, self._ds, self._seen = None, None, None, None
         out = self._machine.react(inp)
-        if lost is not None:
-            self._send_again(lost, t, out.pending)
+        log = self.get_logger()
+        if out.assumed_available:
+            self.resent += 1
+            log.warning(f'the DS waits at the station but its word never came: the '
+                        f'AGV is taken as available at t={t:.1f} s')
+        if not out.reacted:
+            return
+        if out.resent is not None:
+            self.resent += 1
+            self._select(out.resent, t, out.pending)
+            log.warning(f'package {out.resent.id} was selected but the DS, idle at the '
+                        f'station, never took it: selected again at t={t:.1f} s')
         for p in out.arrived:
-            self.get_logger().info(f'package {p.id} arrived at t={t:.1f} s '
-                                   f'(house {p.house_number}, deadline {p.deadline:g} s)')
+            log.info(f'package {p.id} arrived at t={t:.1f} s '
+                     f'(house {p.house_number}, deadline {p.deadline:g} s)')
         for pid in out.withdrawn:
-            self.get_logger().warning(f'package {pid} left the ECS queue before selection')
+            log.warning(f'package {pid} left the ECS queue before selection')
         if out.selected is not None:
             p = out.selected
-            self._gate.publish(self._pub, Selection(
-                package=package_to_msg(p), algorithm=self.ALGORITHM, pending=out.pending,
-                time=t))
-            self._sent_at[p.id] = t
-            self.get_logger().info(f'selected package {p.id} for house {p.house_number} '
-                                   f'at t={t:.1f} s ({out.pending} waiting)')
+            self._select(p, t, out.pending)
+            log.info(f'selected package {p.id} for house {p.house_number} '
+                     f'at t={t:.1f} s ({out.pending} waiting)')
         self._checkpoint(force=bool(out.arrived or out.withdrawn))
 
-    # --- recovery -------------------------------------------------------------------------
-    def _lost_selection(self, t: float) -> PackageRequest | None:
-        """A package this SS dispatched that the DS never took, or None.
-
-        Only while the DS says it is idle at the station (nothing on board, nothing kept):
-        then a dispatched package still in the ECS queue cannot be on its way, unless it was
-        sent less than ``resend_after`` ago (the DS's word about it may still be coming; a
-        package dispatched before this node was active counts as sent when it became active).
-        """
-        ds = self._ds
-        if (ds is None or ds.phase != DeliveryStatus.PHASE_AT_STATION or ds.package_id
-                or ds.waiting.id):
-            return None
-        dispatched = self._machine.dispatched
-        for p in sorted(self._last_queue, key=lambda p: p.id):
-            if p.id in dispatched and message_problem(p) is None:
-                sent = self._sent_at.get(p.id, self._active_since)
-                if t - sent >= self._resend_after - 1e-9:
-                    return p
-        return None
-
-    def _availability_lost(self, t: float) -> bool:
-        """The DS waits at the station, has said so, and nothing this SS dispatched is still
-        queued, yet this SS thinks the AGV busy: the DS's word came while this node was down
-        (a restarted SS loads a checkpoint taken before it)."""
-        ds = self._ds
-        if (self._machine.agv_available or self._available is not None or ds is None
-                or not ds.announced
-                or ds.phase != DeliveryStatus.PHASE_AT_STATION or ds.package_id or ds.waiting.id
-                or t - self._active_since < self._resend_after - 1e-9):
-            return False
-        dispatched = self._machine.dispatched
-        if any(p.id in dispatched for p in self._last_queue):
-            return False
-        self.get_logger().warning(f'the DS waits at the station but its word never came: the '
-                                  f'AGV is taken as available at t={t:.1f} s')
-        self.resent += 1
-        return True
-
-    def _send_again(self, p: PackageRequest, t: float, pending: int) -> None:
-        self._sent_at[p.id] = t
-        self.resent += 1
-        self._gate.publish(self._pub, Selection(
-            package=p, algorithm=self.ALGORITHM, pending=pending, time=t))
-        self.get_logger().warning(
-            f'package {p.id} was selected but the DS, idle at the station, never took it: '
-            f'selected again at t={t:.1f} s')
+    def _select(self, p: Package, t: float, pending: int) -> None:
+        self._gate.publish(self._pubs[c.SELECTED], Selection(
+            package=package_to_msg(p), algorithm=self.ALGORITHM, pending=pending, time=t))
 
     def _checkpoint(self, force: bool = False) -> None:
         """Publish the state on ~/checkpoint if it changed (active node only)."""

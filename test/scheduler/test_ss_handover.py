@@ -39,7 +39,7 @@ def test_inputs_with_no_tick_before_deactivation_are_handed_over(context, spinni
     queue_pub.publish(PackageQueue(packages=[package]))
     avail_pub.publish(Availability(available=True, last_delivered_id=0, time=1.0))
     # No /time: the SS never reacts; it only buffers what it heard.
-    assert _wait(lambda: ss._queue is not None and ss._available is not None)
+    assert _wait(lambda: ss.buffered)
     ss.trigger_deactivate()
     assert snapshot.wait_for_service(timeout_sec=10.0)
     future = snapshot.call_async(GetSchedulerState.Request())

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import string
+from dataclasses import replace
 from types import SimpleNamespace
 
 import pytest
@@ -237,39 +238,29 @@ def test_a_ds_checkpoint_is_loaded_exactly_or_refused(phase, package, waiting, r
 @settings(FAST, max_examples=2000)
 @given(pending=st.lists(package_msgs(), max_size=6),
        dispatched=st.lists(st.integers(1, 8), max_size=6), available=st.booleans())
-def test_an_ss_snapshot_is_loaded_or_refused(context_free_ss, pending, dispatched, available):
+def test_an_ss_snapshot_is_loaded_or_refused(pending, dispatched, available):
+    """What the SS node's set_state service does with the message: convert, then load into
+    the machine, which refuses (state unchanged) a snapshot no SS could have been in."""
     from apds_interfaces.msg import SchedulerState
-    from apds_interfaces.srv import SetSchedulerState
-    req = SetSchedulerState.Request(state=SchedulerState(
-        pending=pending, dispatched_ids=dispatched, agv_available=available))
-    res = context_free_ss._set_state(req, SetSchedulerState.Response())
+    from apds_ros2.messages import snapshot_from_msg
+    m = SchedulerMachine('FCFS')
+    m.react(SsInputs(t=0.0, queue=[package_from_msg(PackageRequest(
+        id=99, house_number=1, location_x=575.0, location_y=265.0, delivery_time=1.0,
+        deadline=9.0))]))
+    before = m.snapshot()
     ids = [p.id for p in pending]
     sane = (all(message_problem(p) is None for p in pending) and len(set(ids)) == len(ids)
             and not set(ids) & set(dispatched))
-    assert res.success == sane, res.message
-    if sane:
-        m = context_free_ss._machine
-        assert sorted(p.id for p in m.order) == sorted(ids)
-        assert m.dispatched == set(dispatched) and m.agv_available == available
-    else:
-        assert res.message.startswith('refused: ')
-
-
-@pytest.fixture(scope='module')
-def context_free_ss():
-    """An SS node, configured and inactive, in a context of its own (not spun: the service
-    callbacks are called directly)."""
-    import rclpy
-    from rclpy.context import Context
-
-    from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = FcfsSchedulerNode(context=ctx)
-    node.trigger_configure()
-    yield node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    try:
+        m.load(snapshot_from_msg(SchedulerState(
+            pending=pending, dispatched_ids=dispatched, agv_available=available)))
+    except ValueError as exc:
+        assert not sane and str(exc)
+        assert m.snapshot() == before, 'a refused snapshot leaves the state as it was'
+        return
+    assert sane
+    assert sorted(p.id for p in m.order) == sorted(ids)
+    assert m.dispatched == set(dispatched) and m.agv_available == available
 
 
 @settings(FAST, max_examples=2000)
@@ -297,36 +288,41 @@ def test_the_ss_never_selects_a_package_twice_nor_one_not_queued(steps, algorith
         assert not set(m.order.ids()) & m.dispatched
 
 
-def test_ds_selection_guard(context):
+def test_ds_selection_guard():
     """A selection is taken once: repeats of the package on board or kept, ones that left the
     queue, and unschedulable ones are ignored; at the station a refused selection makes the DS
-    say "available" again, so that the SS does not wait for it."""
-    from apds_interfaces.msg import PackageQueue, Selection
-    from apds_ros2.delivery.node import DeliveryNode
-    ds = DeliveryNode(context=context)
-    try:
-        ds.trigger_configure()
-        good = PackageRequest(id=3, house_number=1, location_x=575.0, location_y=265.0,
-                              delivery_time=1.0, deadline=100.0)
-        ds._on_queue(PackageQueue(packages=[good]))
-        ds._on_queue(PackageQueue(packages=[]))                   # 3 left the queue
-        ds._on_selection(Selection(package=good))
-        assert not ds._selections and ds._reannounce
-        ds._reannounce = False
-        fresh = PackageRequest(id=4, house_number=1, location_x=575.0, location_y=265.0,
-                               delivery_time=1.0, deadline=100.0)
-        for _ in range(3):
-            ds._on_selection(Selection(package=fresh))
-        assert [p.id for p in ds._selections] == [4]
-        bad = PackageRequest(id=5, house_number=1, location_x=math.nan, delivery_time=1.0)
-        ds._on_selection(Selection(package=bad))
-        assert [p.id for p in ds._selections] == [4]
-        ds._state = dm.DsState(phase=dm.Phase.TO_HOUSE, package=package_from_msg(fresh))
-        ds._selections.clear()
-        ds._on_selection(Selection(package=fresh))                # the package on board
-        assert not ds._selections
-    finally:
-        ds.destroy_node()
+    say "available" again, so that the SS does not wait for it. As the DS node does it: the
+    message check, then the machine's offer."""
+    from apds_ros2.track.geometry import default_track
+    params = dm.DsParams()
+
+    def offered(s: dm.DsState, msg: PackageRequest) -> tuple[dm.DsState, dm.Verdict | None]:
+        if message_problem(msg) is not None:
+            return s, None
+        return dm.offer(s, package_from_msg(msg), params)
+    good = PackageRequest(id=3, house_number=1, location_x=575.0, location_y=265.0,
+                          delivery_time=1.0, deadline=100.0)
+    s = dm.see_queue(dm.see_queue(dm.DsState(), frozenset({3})), frozenset())  # 3 left
+    s, verdict = offered(s, good)
+    assert verdict is dm.Verdict.GONE and not s.held and s.reannounce
+    track = default_track()
+    station = (track.pickup.x, track.pickup.y, 0.0)
+    s, out = dm.react(replace(s, announced=True), dm.DsInputs(1.0, *station), track, params)
+    assert out.available is True and not s.reannounce
+    fresh = PackageRequest(id=4, house_number=1, location_x=575.0, location_y=265.0,
+                           delivery_time=1.0, deadline=100.0)
+    verdicts = []
+    for _ in range(3):
+        s, verdict = offered(s, fresh)
+        verdicts.append(verdict)
+    assert verdicts == [dm.Verdict.TAKEN, dm.Verdict.REPEAT, dm.Verdict.REPEAT]
+    assert [p.id for p in s.held] == [4]
+    bad = PackageRequest(id=5, house_number=1, location_x=math.nan, delivery_time=1.0)
+    s, verdict = offered(s, bad)
+    assert verdict is None and [p.id for p in s.held] == [4]
+    s = dm.DsState(phase=dm.Phase.TO_HOUSE, package=package_from_msg(fresh))
+    s, verdict = offered(s, fresh)                               # the package on board
+    assert verdict is dm.Verdict.REPEAT and not s.held
 
 
 def test_a_flood_of_add_requests_between_steps_is_bounded(context):

@@ -103,30 +103,30 @@ def test_availability_said_while_the_ss_is_down_is_not_waited_for(tmp_path):
     assert f['recovered'] == [c.SS_FCFS_NODE]
 
 
-def test_a_restored_ss_takes_the_agv_as_available_when_the_ds_waits(context):
-    """The fallback of the test above, in the node: checkpoint says busy, nothing this SS
+def test_a_restored_ss_takes_the_agv_as_available_when_the_ds_waits():
+    """The fallback of the test above, in the SS machine: checkpoint says busy, nothing this SS
     dispatched is queued, the DS says it waits at the station: available, after
-    resend_after, and not while the DS is away or a dispatched package is still queued."""
-    from apds_interfaces.msg import DeliveryStatus, PackageRequest
-    from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
-    from apds_ros2.scheduler.machine import SsSnapshot
-    ss = FcfsSchedulerNode(context=context)
-    try:
-        ss.trigger_configure()
-        ss.trigger_activate()
-        ss._machine.load(SsSnapshot(pending=(), dispatched_ids=(1,), agv_available=False))
-        ss._active_since = 10.0
-        ss._ds = DeliveryStatus(phase=DeliveryStatus.PHASE_AT_STATION, announced=True)
-        assert not ss._availability_lost(10.5)          # not yet resend_after
-        assert ss._availability_lost(11.0)
-        ss._last_queue = [PackageRequest(id=1, house_number=1, location_x=575.0,
-                                         location_y=265.0, delivery_time=1.0, deadline=9.0)]
-        assert not ss._availability_lost(12.0)          # 1 is still queued: a lost selection
-        assert ss._lost_selection(12.0).id == 1
-        ss._ds = DeliveryStatus(phase=DeliveryStatus.PHASE_TO_HOUSE, package_id=1)
-        assert not ss._availability_lost(12.0) and ss._lost_selection(12.0) is None
-    finally:
-        ss.destroy_node()
+    resend_after, and not while the DS is away or a dispatched package is still queued.
+    (test/scheduler/test_ss_node_recovery.py drives the node over DDS.)"""
+    from apds_ros2.package import Package
+    from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs, SsSnapshot
+    waits = DsView(phase='at_station', announced=True)
+    ss = SchedulerMachine(c.FCFS, resend_after=1.0)
+    ss.load(SsSnapshot(pending=(), dispatched_ids=(1,), agv_available=False))
+    ss.activated()
+    out = ss.react(SsInputs(t=10.0, ds=waits))
+    assert not out.assumed_available and not ss.agv_available
+    assert not ss.react(SsInputs(t=10.5)).assumed_available       # not yet resend_after
+    out = ss.react(SsInputs(t=11.0))
+    assert out.assumed_available and ss.agv_available
+    one = Package(id=1, house_number=1, location_x=575.0, location_y=265.0,
+                  delivery_time=1.0, deadline=9.0, arrival_time=float('nan'))
+    ss.load(SsSnapshot(pending=(), dispatched_ids=(1,), agv_available=False))
+    out = ss.react(SsInputs(t=12.0, seen=[one]))       # 1 is still queued: a lost selection
+    assert not out.assumed_available and out.resent == one
+    away = DsView(phase='to_house', package_id=1)
+    out = ss.react(SsInputs(t=14.0, ds=away))
+    assert not out.assumed_available and out.resent is None
 
 
 def test_chaos_soak_a_crash_every_40_s_with_switches_and_button_presses(tmp_path):
