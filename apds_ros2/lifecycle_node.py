@@ -36,7 +36,7 @@ class ApdsLifecycleNode(LifecycleNode):
         self._gate: LockstepParticipant | None = None
         self._pubs: dict[str, Publisher] = {}      # lifecycle publishers, by topic
         self._plain: list[Publisher] = []          # publishers that speak while inactive
-        self._services: list[Service] = []
+        self._made_services: list[Service] = []
 
     # --- what on_configure makes --------------------------------------------------------------
     def make_gate(self, on_step: Callable[[int, float], None],
@@ -64,7 +64,7 @@ class ApdsLifecycleNode(LifecycleNode):
 
     def service(self, srv_type: Any, name: str, callback: Callable[[Any, Any], Any]) -> Service:
         srv = self.create_service(srv_type, name, callback)
-        self._services.append(srv)
+        self._made_services.append(srv)
         return srv
 
     @property
@@ -88,9 +88,9 @@ class ApdsLifecycleNode(LifecycleNode):
         if self._gate is not None:
             self._gate.close()
             self._gate = None
-        for srv in self._services:
+        for srv in self._made_services:
             self.destroy_service(srv)
         for pub in (*self._pubs.values(), *self._plain):
             self.destroy_publisher(pub)
-        self._services, self._plain = [], []
+        self._made_services, self._plain = [], []
         self._pubs.clear()

@@ -5,6 +5,7 @@ stillness and delivery_time, /delivered re-sends and confirmation, return, kept 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -453,3 +454,150 @@ def test_seq_increments_on_every_command():
     assert [k.action for k in cmds[:3]] == [Action.START, Action.STOP, Action.TURN_AROUND]
     assert s.delivered_count == 4
     assert s.last_delivered_id == 23
+
+
+# --- selections as they arrive: offer ----------------------------------------------------------
+def test_an_offered_selection_is_held_and_fed_one_per_reaction():
+    s = at_station()
+    s, v1 = m.offer(s, package(8, 1), P)
+    s, v2 = m.offer(s, package(9, 2), P)
+    assert (v1, v2) == (m.Verdict.TAKEN, m.Verdict.TAKEN)
+    assert [p.id for p in s.held] == [8, 9]
+    s, out = tick(s, 1.0, *PICKUP, DOWN)
+    assert out.pickup == 8 and out.problem is None
+    assert [p.id for p in s.held] == [] and s.waiting.id == 9    # kept for after 8
+    assert s.phase is Phase.TO_HOUSE
+
+
+def test_an_offered_selection_waits_while_one_is_kept():
+    s = to_house(1)
+    s, _ = m.offer(s, package(9, 2), P)
+    s, out = tick(s, 2.0, 100.0, 300.0, DOWN)
+    assert 'kept' in out.problem and s.waiting.id == 9
+    s, _ = m.offer(s, package(10, 3), P)
+    s, out = tick(s, 2.1, 100.0, 303.0, DOWN)
+    assert out.problem is None, 'held, not dropped'
+    assert s.waiting.id == 9 and [p.id for p in s.held] == [10]
+
+
+@pytest.mark.parametrize('where', ['on board', 'kept', 'held'])
+def test_a_repeated_selection_is_ignored(where):
+    s = to_house(1, pid=7)
+    if where == 'kept':
+        s = replace(s, waiting=package(9, 2))
+    if where == 'held':
+        s = replace(s, held=(package(9, 2),))
+    pid = 7 if where == 'on board' else 9
+    after, verdict = m.offer(s, package(pid, 2), P)
+    assert verdict is m.Verdict.REPEAT and after == s
+    assert m.refusal(verdict, pid, P) == f'selection of package {pid} repeated: already taken'
+
+
+def test_a_selection_of_a_package_that_left_the_queue_is_refused_and_availability_said():
+    s = m.see_queue(m.see_queue(at_station(), frozenset({3, 4})), frozenset({4}))
+    assert s.gone == {3} and s.known_queue == {4}
+    s, verdict = m.offer(s, package(3, 1), P)
+    assert verdict is m.Verdict.GONE and not s.held and s.reannounce
+    assert 'left the ECS queue' in m.refusal(verdict, 3, P)
+    s, out = tick(s, 1.0, *PICKUP, DOWN)
+    assert out.available is True and not s.reannounce       # the SS thinks the AGV busy
+    s, out = tick(s, 1.1, *PICKUP, DOWN)
+    assert out.available is None
+
+
+def test_the_package_delivered_last_is_gone_too():
+    s = replace(at_station(), last_delivered_id=7)
+    assert m.offer(s, package(7, 1), P)[1] is m.Verdict.GONE
+
+
+def test_a_package_queued_again_is_no_longer_gone():
+    s = m.see_queue(m.see_queue(DsState(), frozenset({3})), frozenset())
+    assert s.gone == {3}
+    again = m.see_queue(s, frozenset({3}))
+    assert again.gone == frozenset() and m.see_queue(again, frozenset({3})) == again
+    assert m.offer(again, package(3, 1), P)[1] is m.Verdict.TAKEN
+
+
+def test_selections_beyond_max_held_are_refused():
+    params = DsParams(max_held=2)
+    s = to_house(1)
+    verdicts = []
+    for pid in (20, 21, 22):
+        s, verdict = m.offer(s, package(pid, 2), params)
+        verdicts.append(verdict)
+    assert verdicts == [m.Verdict.TAKEN, m.Verdict.TAKEN, m.Verdict.FULL]
+    assert [p.id for p in s.held] == [20, 21] and s.reannounce
+    assert m.refusal(m.Verdict.FULL, 22, params).endswith('2 selections already wait')
+    s, out = tick(s, 2.0, 100.0, 300.0, DOWN, params=params)
+    assert out.available is None and not s.reannounce     # away: nothing to say
+
+
+def test_resumed_keeps_what_was_heard_of_the_queue_and_drops_the_held():
+    old = replace(m.see_queue(m.see_queue(DsState(), frozenset({3})), frozenset()),
+                  held=(package(9, 2),), reannounce=True)
+    new = m.resumed(old, replace(DsState(), seq=12))
+    assert new.gone == {3} and new.reannounce and new.held == () and new.seq == 12
+
+
+# --- the stall watchdog ------------------------------------------------------------------------
+def ticks(s: DsState, t0: float, t1: float, pose, params: DsParams = P):
+    """Ticks every 0.1 s from t0 to t1 at ``pose`` (a function of t, or a fixed pose); the
+    (t, outputs) with a command."""
+    cmds = []
+    for k in range(round((t1 - t0) / 0.1) + 1):
+        t = round(t0 + 0.1 * k, 6)
+        s, out = tick(s, t, *(pose(t) if callable(pose) else pose), params=params)
+        if out.cmd is not None:
+            cmds.append((t, out))
+    return s, cmds
+
+
+def test_an_agv_standing_on_a_leg_gets_the_legs_command_again():
+    s = to_house(1)                                       # START sent at t=1.0, seq 1
+    s, cmds = ticks(s, 1.1, 3.0, (*PICKUP, DOWN))
+    assert cmds == [] and s.unsettled_since == 1.1
+    s, out = tick(s, 3.1, *PICKUP, DOWN)                  # 2 s standing since 1.1
+    assert out.cmd == m.Command(Action.START, CCW, 400.0, 427.0, 7, 2)
+    assert s.seq == 2 and s.reissued_at == 3.1
+    assert out.reissued == ('the AGV stands in phase to_house since t=1.1 s: start issued '
+                            'again at t=3.1 s')
+    s, cmds = ticks(s, 3.2, 5.0, (*PICKUP, DOWN))
+    assert cmds == [], 'not again within stall_after'
+    s, cmds = ticks(s, 5.1, 5.3, (*PICKUP, DOWN))
+    assert len(cmds) == 1 and cmds[0][1].cmd.seq == 3
+
+
+def test_the_reissued_leg_is_planned_from_where_the_agv_is():
+    s = to_house(1)
+    s, cmds = ticks(s, 1.1, 3.3, (*PICKUP, UP))           # turned away from house 1
+    assert [out.cmd.action for _, out in cmds] == [Action.TURN_AROUND]
+    assert cmds[0][1].cmd.direction == CCW
+
+
+def test_an_agv_moving_at_a_house_gets_the_stop_again():
+    s = delivering(pid=7)                                 # STOP at t=10.0, seq 2
+    s, cmds = ticks(s, 10.2, 12.3, lambda t: (366.0 + t, 400.0, EAST))
+    assert [t for t, _ in cmds] == [12.1]
+    out = cmds[0][1]
+    assert out.cmd == m.Command(Action.STOP, 0, 400.0, 427.0, 7, 3)
+    assert out.reissued.startswith('the AGV keeps moving at the house in phase delivering')
+
+
+def test_progress_resets_the_watchdog_and_it_never_fires_at_the_station():
+    s = to_house(1)
+    s, _ = ticks(s, 1.1, 2.5, (*PICKUP, DOWN))
+    s, _ = tick(s, 2.6, 100.0, 260.0, DOWN)               # moves
+    assert s.unsettled_since is None
+    s, cmds = ticks(s, 2.7, 4.6, (100.0, 260.0, DOWN))
+    assert cmds == [], 'the clock started again'
+    s, cmds = ticks(at_station(), 0.1, 10.0, (*PICKUP, DOWN))
+    assert cmds == []
+
+
+def test_activation_restarts_the_watchdog():
+    s = to_house(1)
+    s, _ = ticks(s, 1.1, 2.9, (*PICKUP, DOWN))
+    s = m.activated(s)
+    assert s.unsettled_since is None and s.reissued_at is None
+    s, cmds = ticks(s, 3.0, 4.0, (*PICKUP, DOWN))
+    assert cmds == []

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from apds_ros2 import constants as c
 from apds_ros2.package import Package
-from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsMode, SsSnapshot
+from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs, SsMode, SsSnapshot
 from apds_ros2.scheduler.policies import (
     KEYS,
     HeapOrder,
@@ -545,3 +545,103 @@ def test_bug_heap_repush_after_remove_uses_the_stale_key():
         order.push(pkg(5, arrival_time=10.0))
     assert [naive.pop().id, naive.pop().id] == [6, 5]
     assert [heap.pop().id, heap.pop().id] == [6, 5]
+
+
+# --- recovery: the DS's status and the latest queue seen ------------------------------------
+AT_STATION = DsView(phase='at_station', announced=True)
+
+
+def dispatched_one(ss: SchedulerMachine, t: float = 1.0) -> Package:
+    """Package 1 queued and selected at ``t``; the DS idle at the station."""
+    ss.react(SsInputs(t=t, queue=[pkg(1)], available=True, ds=AT_STATION, seen=[pkg(1)]))
+    assert 1 in ss.dispatched and not ss.agv_available
+    return pkg(1)
+
+
+def test_a_selection_the_ds_never_took_is_sent_again_after_resend_after(ss):
+    dispatched_one(ss, t=1.0)
+    assert ss.react(SsInputs(t=1.5, queue=[pkg(1)], seen=[pkg(1)])).resent is None
+    out = ss.react(SsInputs(t=2.0, queue=[pkg(1)], seen=[pkg(1)]))
+    assert out.resent == pkg(1) and out.selected is None
+    assert ss.sent_at[1] == 2.0          # the clock starts again
+    assert ss.react(SsInputs(t=2.5)).resent is None
+    assert ss.react(SsInputs(t=3.0)).resent == pkg(1)
+
+
+def test_no_resend_while_the_ds_is_away_or_keeps_a_selection(ss):
+    dispatched_one(ss)
+    for view in (DsView(phase='to_house', package_id=1), DsView(phase='at_station', waiting_id=1),
+                 DsView(phase='returning')):
+        assert ss.react(SsInputs(t=9.0, ds=view)).resent is None
+
+
+def test_no_resend_of_a_package_no_longer_queued_nor_of_an_unschedulable_one(ss):
+    dispatched_one(ss)
+    assert ss.react(SsInputs(t=5.0, seen=[pkg(2)])).resent is None
+    broken = replace(pkg(1), location_x=math.nan)
+    assert ss.react(SsInputs(t=6.0, seen=[broken])).resent is None
+
+
+def test_a_resend_is_the_ticks_selection_the_next_waits(ss):
+    """Sending package 1 again takes the tick: package 2, waiting, is not selected with it,
+    even with the AGV said available."""
+    dispatched_one(ss)
+    out = ss.react(SsInputs(t=2.0, queue=[pkg(1), pkg(2)], available=True,
+                            seen=[pkg(1), pkg(2)]))
+    assert out.resent == pkg(1) and out.selected is None and out.pending == 1
+    assert not ss.agv_available
+
+
+def test_a_package_dispatched_before_activation_counts_as_sent_at_activation(ss):
+    ss.load(SsSnapshot(pending=(), dispatched_ids=(1,), agv_available=False))
+    ss.activated()
+    assert ss.react(SsInputs(t=50.0, ds=AT_STATION, seen=[pkg(1)])).resent is None
+    assert ss.active_since == 50.0
+    assert ss.react(SsInputs(t=50.9)).resent is None
+    assert ss.react(SsInputs(t=51.0)).resent == pkg(1)
+
+
+def test_availability_is_assumed_when_the_ds_waits_and_nothing_dispatched_is_queued(ss):
+    ss.load(SsSnapshot(pending=(pkg(2, arrival_time=3.0),), dispatched_ids=(1,),
+                       agv_available=False))
+    ss.activated()
+    out = ss.react(SsInputs(t=10.0, ds=AT_STATION, seen=[pkg(2)]))
+    assert not out.assumed_available and out.selected is None
+    out = ss.react(SsInputs(t=11.0))
+    assert out.assumed_available and out.selected.id == 2
+
+
+def test_availability_is_not_assumed_before_the_ds_has_said_so_or_when_told(ss):
+    ss.load(SsSnapshot(pending=(), dispatched_ids=(1,), agv_available=False))
+    ss.activated()
+    quiet = DsView(phase='at_station', announced=False)
+    assert not ss.react(SsInputs(t=10.0, ds=quiet)).assumed_available
+    assert not ss.react(SsInputs(t=20.0)).assumed_available
+    out = ss.react(SsInputs(t=21.0, ds=AT_STATION, available=False))
+    assert not out.assumed_available and not ss.agv_available     # the DS's word wins
+
+
+def test_without_the_recovery_inputs_the_machine_is_the_composition_one(ss):
+    """The offline composition gives neither input: nothing is ever re-sent or assumed."""
+    out = ss.react(SsInputs(t=0.0, queue=[pkg(1)], available=True))
+    assert out.selected.id == 1
+    for k in range(1, 100):
+        out = ss.react(SsInputs(t=0.1 * k, queue=[pkg(1)]))
+        assert out.resent is None and not out.assumed_available and out.selected is None
+
+
+def test_nothing_to_do_is_said_so(ss):
+    out = ss.react(SsInputs(t=0.0))
+    assert not out.reacted
+    assert ss.react(SsInputs(t=0.1, queue=[])).reacted
+
+
+def test_a_snapshot_no_ss_could_hold_is_refused_and_the_state_kept(ss):
+    ss.react(SsInputs(t=0.0, queue=[pkg(5)]))
+    before = ss.snapshot()
+    for snap in (SsSnapshot(pending=(pkg(1), pkg(1))),
+                 SsSnapshot(pending=(pkg(2),), dispatched_ids=(2,)),
+                 SsSnapshot(pending=(replace(pkg(3), deadline=math.inf),))):
+        with pytest.raises(ValueError):
+            ss.load(snap)
+        assert ss.snapshot() == before
