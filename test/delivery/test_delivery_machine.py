@@ -465,8 +465,11 @@ def test_an_offered_selection_is_held_and_fed_one_per_reaction():
     assert [p.id for p in s.held] == [8, 9]
     s, out = tick(s, 1.0, *PICKUP, DOWN)
     assert out.pickup == 8 and out.problem is None
-    assert [p.id for p in s.held] == [] and s.waiting.id == 9    # kept for after 8
+    assert [p.id for p in s.held] == [9] and s.waiting is None
     assert s.phase is Phase.TO_HOUSE
+    s, out = tick(s, 1.1, 100.0, 260.0, DOWN)
+    assert 'kept' in out.problem                                  # for after 8
+    assert s.held == () and s.waiting.id == 9
 
 
 def test_an_offered_selection_waits_while_one_is_kept():
