@@ -67,6 +67,20 @@ class ApdsLifecycleNode(LifecycleNode):
         self._made_services.append(srv)
         return srv
 
+    def answer_load(self, response: Any, load: Callable[[], str]) -> Any:
+        """A state-loading service's answer: refused while active (the state is live) or when
+        ``load`` raises ValueError (it must then leave the state as it was); else its word."""
+        if self.active:
+            response.success, response.message = False, 'refused: node is active'
+            return response
+        try:
+            message = load()
+        except ValueError as exc:
+            response.success, response.message = False, f'refused: {exc}'
+            return response
+        response.success, response.message = True, message
+        return response
+
     @property
     def active(self) -> bool:
         """Configured and active: the lifecycle publishers pass messages on."""

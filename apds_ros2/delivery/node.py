@@ -105,26 +105,16 @@ class DeliveryNode(ApdsLifecycleNode):
         self._state = m.activated(self._state)
         return super().on_activate(state)
 
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return super().on_deactivate(state)
-
     # --- recovery -------------------------------------------------------------------------
     def _load_checkpoint(self, request: SetDeliveryStatus.Request,
                          response: SetDeliveryStatus.Response) -> SetDeliveryStatus.Response:
-        if self.active:
-            response.success, response.message = False, 'refused: node is active'
-            return response
-        try:
-            loaded = state_from_status(request.status)
-        except ValueError as exc:
-            response.success, response.message = False, f'refused: {exc}'
-            return response
-        s = self._state = m.resumed(self._state, loaded)
-        response.success = True
-        response.message = (f'resuming {s.phase.value}' + (
-            f' with package {s.package.id}' if s.package else '') + f', seq {s.seq}')
-        self.get_logger().info(f'checkpoint loaded: {response.message}')
-        return response
+        def load() -> str:
+            s = self._state = m.resumed(self._state, state_from_status(request.status))
+            message = (f'resuming {s.phase.value}' + (
+                f' with package {s.package.id}' if s.package else '') + f', seq {s.seq}')
+            self.get_logger().info(f'checkpoint loaded: {message}')
+            return message
+        return self.answer_load(response, load)
 
     # --- inputs ---------------------------------------------------------------------------
     def _sensed(self, key: str, msg: Float64) -> None:

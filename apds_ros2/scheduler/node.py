@@ -131,18 +131,11 @@ class SchedulerNode(ApdsLifecycleNode):
 
     def _set_state(self, request: SetSchedulerState.Request,
                    response: SetSchedulerState.Response) -> SetSchedulerState.Response:
-        if self.active:
-            response.success, response.message = False, 'refused: node is active'
-            return response
-        try:
+        def load() -> str:
             self._machine.load(snapshot_from_msg(request.state))
-        except ValueError as exc:
-            response.success, response.message = False, f'refused: {exc}'
-            return response
-        response.success = True
-        response.message = (f'loaded {self._machine.pending} waiting, '
-                            f'{len(self._machine.dispatched)} dispatched')
-        return response
+            return (f'loaded {self._machine.pending} waiting, '
+                    f'{len(self._machine.dispatched)} dispatched')
+        return self.answer_load(response, load)
 
     # --- inputs and reaction ----------------------------------------------------------------
     def _on_queue(self, msg: PackageQueue) -> None:
