@@ -7,9 +7,9 @@ both are inactive, so no package is lost or selected twice.
 
 Recovery (docs/reliability.md): the active SS checkpoints its state on ``~/checkpoint``
 (latched) whenever it changes; the lifecycle manager keeps the latest and loads it into a
-restarted SS before activating it. A selection the DS never received (it was down) is sent
-again: while the DS reports itself idle at the station, a package this SS dispatched that is
-still in the ECS queue was lost on the way, and is selected again (the DS ignores a repeat).
+restarted SS before activating it. Whether a selection the DS never received is sent again,
+and whether the AGV is taken as available from the DS's status, the machine decides
+(scheduler/machine.py) from the DS's status and the latest queue, which this node feeds it.
 """
 
 from __future__ import annotations
