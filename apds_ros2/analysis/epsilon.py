@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import random
 import sys
@@ -30,7 +29,7 @@ from typing import Any
 
 from apds_ros2 import constants as c
 from apds_ros2.agv import machine as agv
-from apds_ros2.ecs.world import World, rounded
+from apds_ros2.ecs.world import World
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import Track, default_track
 
@@ -203,68 +202,6 @@ def per_lap(r: dict[str, Any]) -> float | None:
     return r['switches'] / (r['distance'] / r['track_length'])
 
 
-COLUMNS = ('noise ft', 'eps1/eps2 ft', 'switches', 'per min', 'per lap', 'chatter',
-           'max |e| ft', 'laps', 'mean lap s', 'mean speed')
-
-
-def _cells(r: dict[str, Any]) -> list[str]:
-    lap = '-' if r['mean_lap_time'] is None else f"{r['mean_lap_time']:.1f}"
-    pl = per_lap(r)
-    return [f"{r['noise']:g}", f"{r['eps1']:g}/{r['eps2']:g}", str(r['switches']),
-            f"{r['switches_per_minute']:.1f}", '-' if pl is None else f'{pl:.1f}',
-            str(r['chatter']), f"{r['max_abs_e']:.2f}", str(r['laps']), lap,
-            f"{r['mean_speed']:.2f}"]
-
-
-def text_table(rows: Sequence[dict[str, Any]], extra: Sequence[dict[str, Any]]) -> str:
-    widths = [max(len(h), *(len(_cells(r)[i]) for r in rows)) for i, h in enumerate(COLUMNS)]
-    lines = ['  '.join(h.rjust(w) for h, w in zip(COLUMNS, widths, strict=True))]
-    lines.append('-' * len(lines[0]))
-    for r in rows:
-        lines.append('  '.join(x.rjust(w) for x, w in zip(_cells(r), widths, strict=True)))
-    if extra:
-        lines += ['', 'Table 1 through the whole composition (no noise):',
-                  f"{'eps1/eps2 ft':>12}  {'alg':>4}  {'switches/min':>12}  {'chatter':>7}  "
-                  f"{'max |e| ft':>10}  {'makespan s':>10}  {'max lateness s':>14}"]
-        for r in extra:
-            ms = '-' if r['makespan'] is None else f"{r['makespan']:.1f}"
-            ml = '-' if r['max_lateness'] is None else f"{r['max_lateness']:.1f}"
-            lines.append(f"{r['eps1']:g}/{r['eps2']:g}".rjust(12) + f"  {r['algorithm']:>4}  "
-                         f"{r['switches_per_minute']:>12.1f}  {r['chatter']:>7d}  "
-                         f"{r['max_abs_e']:>10.2f}  {ms:>10}  {ml:>14}")
-    return '\n'.join(lines) + '\n'
-
-
-def markdown(rows: Sequence[dict[str, Any]], extra: Sequence[dict[str, Any]],
-             command: str) -> str:
-    r0 = rows[0]
-    lines = ['# eps1 and eps2: the AGV with and without hysteresis', '',
-             f'Produced by `{command}`.', '',
-             f'The AGV alone on the course track for {r0["duration"]:g} s (turn clock: '
-             f'{r0["turn_clock"]}), reading e with Gaussian noise of the given standard '
-             f'deviation (seed {r0["seed"]}). "chatter": stretches of one mode held '
-             f'{CHATTER_TICKS} ticks ({CHATTER_TICKS * STEP:g} s) or less between two other '
-             "driving modes. \"per lap\": switches per track length travelled. max |e| is the "
-             "world's true displacement.", '',
-             '| ' + ' | '.join(h.replace('|e|', 'abs e') for h in COLUMNS)
-             + ' | time straight / left / right |',
-             '|' + '---|' * (len(COLUMNS) + 1)]
-    for r in rows:
-        share = ' / '.join(f"{100 * r['time_share'][m]:.0f} %" for m in DRIVING)
-        lines.append('| ' + ' | '.join(_cells(r)) + f' | {share} |')
-    if extra:
-        lines += ['', 'Table 1 (FCFS) through the whole composition, no noise (modes read '
-                      'back from the trace):', '',
-                  '| eps1/eps2 ft | algorithm | complete | switches per minute | chatter | '
-                  'max abs e (ft) | makespan (s) | max lateness (s) |',
-                  '|---|---|---|---|---|---|---|---|']
-        for r in extra:
-            lines.append(f"| {r['eps1']:g}/{r['eps2']:g} | {r['algorithm']} | "
-                         f"{r['complete']} | {r['switches_per_minute']:.1f} | {r['chatter']} | "
-                         f"{r['max_abs_e']:.2f} | {r['makespan']} | {r['max_lateness']} |")
-    return '\n'.join(lines) + '\n'
-
-
 def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int:
     p = argparse.ArgumentParser(prog=prog, description=(
         'The report question "what is the purpose of having both thresholds eps1 and eps2?" '
@@ -296,12 +233,10 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int
     extra = [table1(a, b, turn_clock=args.turn_clock) for a, b in args.pairs] \
         if args.table1 else []
     command = ' '.join([prog, *(argv or [])])
-    print(text_table(rows, extra), end='')
+    from apds_ros2.report import epsilon as rendering  # drawing only, in the CLI
+    print(rendering.text_table(rows, extra), end='')
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {'command': command, 'drive': rows, 'table1': extra}
-    (out / 'epsilon.json').write_text(json.dumps(rounded(doc), indent=1) + '\n')
-    (out / 'epsilon.md').write_text(markdown(rows, extra, command))
+    rendering.write(out, {'command': command, 'drive': rows, 'table1': extra})
     print(f'wrote {out / "epsilon.json"} and {out / "epsilon.md"}')
     return 0
 

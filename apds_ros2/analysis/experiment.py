@@ -16,14 +16,14 @@ table model's optimum is known to be only as good as the table (it can lose to E
 simulator). With the pose model the table model's own optimum is also scored exactly
 (TABLE_OPT), to show what the simpler model would have chosen.
 
-Writes experiment.json, summary.md and experiment.png to --out. Deterministic for a seed:
-nothing time-dependent goes into the files, and the workloads are independent of --jobs.
+Writes experiment.json, summary.md and experiment.png to --out (drawn by
+apds_ros2/report/experiment.py). Deterministic for a seed: nothing time-dependent goes into
+the files, and the workloads are independent of --jobs.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import random
 import sys
@@ -207,89 +207,6 @@ def summarize(doc: dict[str, Any]) -> dict[str, Any]:
             'search_nodes': describe(nodes)}
 
 
-def summary_markdown(doc: dict[str, Any], summary: dict[str, Any], command: str) -> str:
-    s, st = summary, doc['settings']
-    n = s['workloads']
-    lines = [
-        '# FCFS vs EDF vs the optimum', '',
-        f'Produced by `{command}`.', '',
-        f"{n} workloads of {st['packages']} packages (seed {st['seed']}: workload i has seed "
-        f"{st['seed']}*10000+i); arrivals uniform in [0, {st['window']}] s, houses uniform, "
-        f"delivery times 1..6 s, deadline = arrival + uniform [{st['slack_min']}, "
-        f"{st['slack_max']}] s. FCFS and EDF simulated (run_offline); OPTIMAL = branch and "
-        f"bound on the {st['model']} model, replayed in the composition (its simulated "
-        'numbers are used). Times in s.', '',
-        f"**FCFS and EDF chose different orders on {s['differ']} of {n} workloads.**", '',
-        '| policy | metric | mean | median | p90 | max |', '|---|---|---|---|---|---|']
-    for name, by_metric in s['stats'].items():
-        for m, d in by_metric.items():
-            lines.append(f"| {name} | {m} | {d['mean']:.1f} | {d['median']:.1f} | "
-                         f"{d['p90']:.1f} | {d['max']:.1f} |")
-    lines += ['', '| policy | optimal (max lateness, then makespan) | optimal max lateness | '
-                  'mean gap max lateness | max gap max lateness | mean gap makespan | '
-                  'max gap makespan |', '|---|---|---|---|---|---|---|']
-    for name, o in s['optimal'].items():
-        g = s['gaps'][name]
-        lines.append(f"| {name} | {o['lexicographic']}/{n} | {o['max_lateness']}/{n} | "
-                     f"{g['max_lateness']['mean']:+.1f} | {g['max_lateness']['max']:+.1f} | "
-                     f"{g['makespan']['mean']:+.1f} | {g['makespan']['max']:+.1f} |")
-    lines += ['', 'Gap = policy minus OPTIMAL (simulated). On the workloads where FCFS and EDF '
-                  f"differ ({s['differ']}):", '']
-    for m, h in s['fcfs_vs_edf'].items():
-        lines.append(f"- {m}: EDF better on {h['EDF_better']}, FCFS better on "
-                     f"{h['FCFS_better']}, equal on {h['equal']}")
-    lines += ['', 'Model check: the largest |predicted - simulated| drop-off over every '
-                  f"package of FCFS, EDF and OPTIMAL in every workload: "
-                  f"{s['max_abs_residual']:.1f} s; the model's own FCFS and EDF dispatch "
-                  f"reproduced the simulated order on {s['model_dispatch_matches']['FCFS']}/{n} "
-                  f"and {s['model_dispatch_matches']['EDF']}/{n} workloads.",
-              f"Branch and bound: {s['search_nodes']['mean']:.0f} partial sequences expanded "
-              f"on average, {s['search_nodes']['max']:.0f} at most.", '']
-    if TABLE_OPT in s['optimal']:
-        lines += [f'{TABLE_OPT}: the order the table model thinks optimal, scored exactly '
-                  '(pose model), to show what the simpler model would have chosen.', '']
-    return '\n'.join(lines)
-
-
-def plot(doc: dict[str, Any], path: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    recs = doc['workloads']
-    names = [n for n in (*POLICIES, TABLE_OPT) if n in recs[0]['policies']]
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
-    for ax, m in zip(axes[0], METRICS, strict=True):
-        ax.boxplot([[r['policies'][n][m] for r in recs] for n in names], showmeans=True)
-        ax.set_xticks(range(1, len(names) + 1), names)
-        ax.set_title(f'{m.replace("_", " ")} (s), {len(recs)} workloads (triangle: mean)')
-        ax.grid(axis='y', alpha=0.3)
-    for ax, m in zip(axes[1], METRICS, strict=True):
-        for n in names:
-            if n == op.OPTIMAL:
-                continue
-            gaps = sorted(r['gap'][n][m] for r in recs)
-            ax.step(gaps, np.arange(1, len(gaps) + 1) / len(gaps), where='post', label=n)
-        ax.set_xlabel(f'{m.replace("_", " ")}: policy - OPTIMAL (s)')
-        ax.set_ylabel('fraction of workloads')
-        ax.set_title(f'CDF of the gap in {m.replace("_", " ")}')
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def write(out: Path, doc: dict[str, Any], command: str, plots: bool = True) -> dict[str, Any]:
-    out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(doc)
-    (out / 'experiment.json').write_text(json.dumps(
-        rounded({**doc, 'summary': summary}), indent=1, sort_keys=True) + '\n')
-    (out / 'summary.md').write_text(summary_markdown(doc, summary, command))
-    if plots:
-        plot(doc, out / 'experiment.png')
-    return summary
-
-
 def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> int:
     p = argparse.ArgumentParser(prog=prog, description=(
         'Compare FCFS, EDF and the offline optimum over seeded random workloads: FCFS and '
@@ -323,7 +240,9 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> 
     command = ' '.join([prog, *(argv or [])])
     started = time.monotonic()
     doc = run(settings, jobs=args.jobs, progress=True)
-    summary = write(Path(args.out), doc, command, plots=not args.no_plots)
+    summary = summarize(doc)
+    from apds_ros2.report import experiment as rendering  # drawing only, in the CLI
+    rendering.write(Path(args.out), doc, summary, command, plots=not args.no_plots)
     print()
     print((Path(args.out) / 'summary.md').read_text())
     print(f'wrote {args.out}/experiment.json, summary.md'

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from apds_ros2.report import diagram, plots
+from apds_ros2.report import composition, diagram, plots
 from apds_ros2.report.graph import edges, is_infrastructure_service, is_infrastructure_topic
 from apds_ros2.tools import cli
 
@@ -202,7 +202,7 @@ def test_diagram_svg_has_a_box_per_machine(demo):
         assert state.value in texts, state
     all_text = '\n'.join(t for t in texts if t)
     graph = json.loads((out / 'graph.json').read_text())
-    for a in diagram.arcs(graph):
+    for a in composition.arcs(graph):
         assert a.topic in all_text and a.type in all_text, a
     # Same graph, same picture.
     assert diagram.svg(diagram.layout(graph)) == (out / 'diagram.svg').read_text()
