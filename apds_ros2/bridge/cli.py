@@ -13,40 +13,30 @@ from collections.abc import Sequence
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides, command_parser
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=(
-            'Drive a simulator that speaks the course\'s ros_shim HTTP protocol (the course\'s\n'
-            'own simulator, or ./apds sim) with the project\'s APDS nodes (agv, ss_fcfs,\n'
-            'ss_edf, ds, lifecycle manager) and the bridge node, in one process.\n\n'
-            'The bridge polls the simulator\'s topics over HTTP and re-publishes them as ROS 2\n'
-            'topics; it posts the APDS\'s velocities, pickups and deliveries back. It waits for\n'
-            'the simulator if it is not up yet and reconnects when it comes back.\n'
-            'Real time: the simulator sets the pace, so there is no --rtf.'),
-        epilog=(
-            'Keep the bridge in a ROS_DOMAIN_ID of its own: a project simulator (./apds sim)\n'
-            'in the same domain would see the APDS\'s topics twice.\n'
-            'docs/course-compatibility.md explains the mapping, the latency and the tests.'))
+    p = command_parser(
+        prog,
+        'Drive a simulator that speaks the course\'s ros_shim HTTP protocol (the course\'s\n'
+        'own simulator, or ./apds sim) with the project\'s APDS nodes (agv, ss_fcfs,\n'
+        'ss_edf, ds, lifecycle manager) and the bridge node, in one process.\n\n'
+        'The bridge polls the simulator\'s topics over HTTP and re-publishes them as ROS 2\n'
+        'topics; it posts the APDS\'s velocities, pickups and deliveries back. It waits for\n'
+        'the simulator if it is not up yet and reconnects when it comes back.\n'
+        'Real time: the simulator sets the pace, so there is no --rtf.',
+        'Keep the bridge in a ROS_DOMAIN_ID of its own: a project simulator (./apds sim)\n'
+        'in the same domain would see the APDS\'s topics twice.\n'
+        'docs/course-compatibility.md explains the mapping, the latency and the tests.')
     p.add_argument('--url', default=c.SHIM_URL,
                    help=f'the ros_shim simulator (default {c.SHIM_URL})')
     p.add_argument('--poll-period', type=float, default=0.005,
                    help='wall seconds between GET /time polls (default 0.005)')
     p.add_argument('--timeout', type=float, default=0.5,
                    help='wall seconds an HTTP request may take (default 0.5)')
-    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
-                   help='the scheduling service to start with (default FCFS); the '
-                        "simulator's /algorithm switches it as it says")
-    p.add_argument('--executor', choices=('events', 'single'), default='events',
-                   help="rclpy executor: 'events' (EventsExecutor, default) or 'single'")
-    p.add_argument('--controller', choices=('spec', 'tracker'), default='spec',
-                   help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
-                        'tracking controller')
-    p.add_argument('--turn-clock', choices=('state', 'run'), default='state',
-                   help="t in the AGV's turn speed: since entering the turn (default) or "
-                        'since the run started')
+    add_algorithm(p, "FCFS; the simulator's /algorithm switches it as it says")
+    add_node_options(p)
     p.add_argument('--stats-period', type=float, default=0.0,
                    help='print the bridge\'s counters every this many seconds (default: never)')
     return p
@@ -56,7 +46,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
     """Bridge + APDS until Ctrl-C; 0 on a clean stop, 2 on a bad option."""
     p = parser(prog)
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-    from apds_ros2.bridge.link import parse_url
+    from apds_ros2.bridge.transport import parse_url
     try:
         parse_url(args.url)
     except ValueError as exc:
@@ -75,8 +65,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
 
     options = RunOptions(mode='realtime', with_sim=False, executor=args.executor,
                          timeout=float('inf'), algorithm=args.algorithm,
-                         agv_overrides={'controller': args.controller,
-                                        'turn_clock': args.turn_clock})
+                         agv_overrides=agv_overrides(args))
     context = Context()
     rclpy.init(args=[prog, *options.ros_args()], context=context)
     system: Any = None

@@ -11,29 +11,24 @@ step) the pose, e(t), the queue and the algorithm are read too, then the frame i
 over whole (pose before time, as the simulator publishes them). Posts go out before each GET,
 so a velocity command waits for at most one GET.
 
-Connection: one keep-alive HTTP connection (re-opened per request if the server closes it).
-A transport failure (refused, reset, timeout) loses the link: the worker probes ``GET /``
-with exponential back-off (``backoff_initial`` doubling up to ``backoff_max``) and logs one
-line per state change (waiting / connected / lost / reconnected). On every connection the
-latest velocities are posted again, waiting pickups/deliveries after them.
+Connection: one keep-alive HTTP connection (``bridge.transport``). A transport failure
+(refused, reset, timeout) loses the link: the worker probes ``GET /`` with exponential
+back-off (``backoff_initial`` doubling up to ``backoff_max``) and logs one line per state
+change (waiting / connected / lost / reconnected). On every connection the latest velocities
+are posted again, waiting pickups/deliveries after them.
 
 A reply it cannot use (not JSON, no known key, a value of the wrong shape or out of bounds,
 HTTP 4xx/5xx: the checks are ``apds_ros2.bridge.values``) is logged, counted per topic in
 ``stats()['unparsed']``, queued in ``notices`` for the node to publish, and skipped: the last
 good value stands, the link stays up.
 
-A restarted simulator (its clock went back: ``values.SimClock``) is a fresh world: its
-packages reach the APDS under new ids (``values.WorldIds``) and the APDS's clock runs on, so
-the APDS drops the old world's packages as withdrawn and delivers the new world's; a pickup
-or delivery of an old world's package is not posted to the new one.
+A restarted simulator is a fresh world; ``bridge.world`` keeps the books (new ids for its
+packages, the APDS's clock running on, nothing of an old world posted to the new one).
 """
 
 from __future__ import annotations
 
-import http.client
-import json
 import math
-import socket
 import threading
 import time
 import urllib.parse
@@ -44,18 +39,15 @@ from typing import Any
 
 from apds_ros2 import constants as c
 from apds_ros2.bridge import values as v
+from apds_ros2.bridge.outbox import Outbox
+from apds_ros2.bridge.transport import Channel, LinkError
+from apds_ros2.bridge.world import Worlds
 from apds_ros2.shim import protocol as p
 from apds_ros2.track.geometry import Track, default_track
 
-MAX_REPLY = 1 << 20            # bytes of one reply at most
 WAITING, CONNECTED, LOST = 'waiting', 'connected', 'lost'
 POSE_TOPICS = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT)
-EVENT_LIMIT = 1000             # pickups/deliveries kept while the simulator is away
 NOTICE_LIMIT = 1000            # refusals waiting for the node to publish them
-
-
-class LinkError(Exception):
-    """The transport failed: the simulator is not there (any more)."""
 
 
 @dataclass
@@ -66,70 +58,6 @@ class Frame:
     pose: dict[str, float] = field(default_factory=dict)   # topic -> value
     queue: list[dict[str, Any]] | None = None               # PackageRequest fields
     algorithm: str | None = None
-
-
-class Outbox:
-    """What the APDS published, waiting to be posted, in order. Thread-safe.
-
-    A stream value (a velocity) replaces the one of its topic still waiting (keeping its
-    place); an event (a pickup, a delivery) is always kept. The latest value of each stream
-    is remembered: the APDS's AGV sends a velocity only when it changes (the simulator holds
-    the last one), so after a lost link the simulator (a restarted one above all, which holds
-    none) must be given the latest again, or it would drive on the old value for good.
-    """
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._items: deque[list[Any]] = deque()     # [topic, value, is_stream]
-        self.latest: dict[str, Any] = {}            # stream topic -> its latest value
-        self.dropped = 0
-
-    def put(self, topic: str, value: Any, *, stream: bool) -> None:
-        with self._lock:
-            if stream:
-                self.latest[topic] = value
-                for item in self._items:
-                    if item[0] == topic and item[2]:
-                        item[1] = value
-                        return
-            elif len(self._items) >= EVENT_LIMIT:
-                self._items.popleft()
-                self.dropped += 1
-            self._items.append([topic, value, stream])
-
-    def pop(self) -> tuple[str, Any] | None:
-        with self._lock:
-            if not self._items:
-                return None
-            topic, value, _ = self._items.popleft()
-            return topic, value
-
-    def push_front(self, topic: str, value: Any, stream: bool) -> None:
-        with self._lock:
-            self._items.appendleft([topic, value, stream])
-
-    def resend_streams(self) -> None:
-        """Queue the latest value of every stream again, ahead of the events (on a new
-        connection: the simulator may hold another value, or none)."""
-        with self._lock:
-            events = [i for i in self._items if not i[2]]
-            self._items = deque([[t, v, True] for t, v in self.latest.items()] + events)
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)
-
-
-def parse_url(url: str) -> tuple[str, int, str]:
-    """(host, port, base path) of an http:// URL; ValueError with the reason otherwise."""
-    u = urllib.parse.urlsplit(url)
-    if u.scheme != 'http' or not u.hostname:
-        raise ValueError(f'the simulator URL must be http://host[:port], got {url!r}')
-    try:
-        port = u.port or 80
-    except ValueError:
-        raise ValueError(f'bad port in {url!r}') from None
-    return u.hostname, port, u.path.rstrip('/')
 
 
 Log = Callable[[str, str], None]     # (level: 'info'|'warning'|'error', text)
@@ -143,7 +71,7 @@ class ShimLink:
                  backoff_initial: float = 0.1, backoff_max: float = 5.0,
                  settle_period: float = 0.5, log: Log | None = None) -> None:
         self.url = url
-        self.host, self.port, self.base = parse_url(url)
+        self.http = Channel(url, timeout)
         self.track = track if track is not None else default_track()
         self.poll_period = poll_period
         self.timeout = timeout
@@ -155,12 +83,10 @@ class ShimLink:
         self.outbox = Outbox()
         self.inbox: deque[Frame] = deque(maxlen=1000)
         self.notices: deque[tuple[str, str]] = deque(maxlen=NOTICE_LIMIT)  # (topic, reason)
-        self.clock = v.SimClock()
-        self.ids = v.WorldIds()
+        self.world = Worlds()
         self.state = WAITING
         self._stop = threading.Event()
         self._wake = threading.Event()
-        self._conn: http.client.HTTPConnection | None = None
         self._thread = threading.Thread(target=self._run, name='ros_shim_bridge_http',
                                         daemon=True)
         self._told_waiting = False
@@ -168,14 +94,19 @@ class ShimLink:
         self._names: dict[str, str] = {}          # topic -> type name to use
         self._angle_topic = c.ANGLE_POSITION
         self._missing: set[str] = set()
-        self._packages: dict[int, dict[str, Any]] = {}   # raw id -> its course keys
-        self._fields: dict[int, tuple] = {}               # raw id -> what the APDS was told
         self._queue_cache: tuple[bytes, Any] | None = None   # (body, parsed or RefusedError)
-        self._verify_world = False          # compare the next queue with the last one
         self.counts = {'frames': 0, 'gets': 0, 'posts': 0, 'rejected': 0, 'connects': 0,
                        'losses': 0, 'probes': 0, 'restarts': 0, 'stale_posts': 0}
         self.unparsed: dict[str, int] = {}
         self.last_problem: dict[str, str] = {}
+
+    @property
+    def clock(self) -> v.SimClock:
+        return self.world.clock
+
+    @property
+    def ids(self) -> v.WorldIds:
+        return self.world.ids
 
     # --- lifecycle ----------------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
@@ -189,7 +120,7 @@ class ShimLink:
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=self.timeout + 2.0)
-        self._disconnect()
+        self.http.close()
 
     def wake(self) -> None:
         """Something is waiting in the outbox: post it now rather than at the next poll."""
@@ -208,9 +139,8 @@ class ShimLink:
                 self._loop()
             except Exception as exc:   # a bug must not end the bridge silently: say, go on
                 self._log('error', f'bridge worker: {type(exc).__name__}: {exc}; restarting')
-                self._disconnect()
-                self.clock.lost()
-                self._verify_world = True
+                self.http.close()
+                self.world.lost()
                 self.state = LOST if self.counts['connects'] else WAITING
                 self._sleep(self.backoff_max)
 
@@ -311,9 +241,8 @@ class ShimLink:
         self._stop.wait(self.settle_period)
 
     def _lose(self, reason: str) -> None:
-        self._disconnect()
-        self.clock.lost()
-        self._verify_world = True
+        self.http.close()
+        self.world.lost()
         self.counts['losses'] += 1
         self._lost_at = time.monotonic()
         self.state = LOST
@@ -347,9 +276,8 @@ class ShimLink:
 
     def _new_world(self, reason: str) -> None:
         """The simulator behind the URL is a fresh one: see the module docstring."""
-        self.ids.new_world()
-        self._packages, self._fields, self._queue_cache = {}, {}, None
-        self._verify_world = False
+        self.world.new_world()
+        self._queue_cache = None
         self.counts['restarts'] += 1
         self._log('warning', f'the simulator at {self.url} was restarted ({reason}): a fresh '
                              f'world (number {self.ids.world}); the APDS\'s clock runs on '
@@ -361,7 +289,7 @@ class ShimLink:
         """GET a topic (None: the simulator has not got it, asked once a connection)."""
         if topic in self._missing:
             return None
-        status, body = self._request('GET', topic)
+        status, body = self.http.request('GET', topic)
         self.counts['gets'] += 1
         if status == 404:
             self._missing.add(topic)
@@ -417,21 +345,15 @@ class ShimLink:
             return None
         if parsed is None:
             return None
-        if self._verify_world:
-            self._verify_world = False
-            changed = [f['id'] for f, _ in parsed
-                       if self._fields.get(f['id'], _key(f)) != _key(f)]
-            if changed:
-                self._new_world(f'package {changed[0]} is not the one it was before the link '
-                                f'was lost')
+        changed = self.world.changed(parsed)
+        if changed is not None:
+            self._new_world(f'package {changed} is not the one it was before the link was '
+                            f'lost')
         try:
-            out = [{**f, 'id': self.ids.apds(f['id'])} for f, _ in parsed]
+            return self.world.told(parsed)
         except v.RefusedError as exc:
             self._unusable(c.REQUEST, str(exc))
             return None
-        self._packages = {f['id']: course for f, course in parsed}
-        self._fields = {f['id']: _key(f) for f, _ in parsed}
-        return out
 
     def _unusable(self, topic: str, reason: str) -> None:
         n = self.unparsed.get(topic, 0) + 1
@@ -443,10 +365,7 @@ class ShimLink:
 
     # --- writing ------------------------------------------------------------------------------
     def _flush(self) -> None:
-        while True:
-            item = self.outbox.pop()
-            if item is None:
-                return
+        while (item := self.outbox.pop()) is not None:
             topic, value = item
             try:
                 self._post(topic, value)
@@ -458,8 +377,8 @@ class ShimLink:
     def _post(self, topic: str, value: Any) -> None:
         name = self._names.get(topic, 'Float64')
         if topic in (c.PICKUP, c.DELIVERED):
-            raw = self.ids.raw(value['id'])
-            if raw is None:
+            out = self.world.outgoing(value)
+            if out is None:
                 self.counts['stale_posts'] += 1
                 reason = (f'not posted: package {value["id"]} is not one of the current '
                           f'simulator world\'s (world {self.ids.world}; the simulator was '
@@ -467,10 +386,6 @@ class ShimLink:
                 self._log('warning', f'{topic} {reason}')
                 self.notices.append((topic, reason))
                 return
-            out = {**self._packages.get(raw, {}), 'id': raw}
-            when = value.get('time')
-            if when is not None and math.isfinite(when - self.clock.offset):
-                out['time'] = when - self.clock.offset
             text = p.post_value(p.DICTIONARY, out)
         else:
             if not math.isfinite(value):
@@ -478,7 +393,7 @@ class ShimLink:
                 return
             text = p.post_value(p.FLOAT64, value)
         query = urllib.parse.urlencode({name: text})
-        status, body = self._request('POST', f'{topic}?{query}')
+        status, body = self.http.request('POST', f'{topic}?{query}')
         self.counts['posts'] += 1
         if status != 200:
             self.counts['rejected'] += 1
@@ -488,49 +403,4 @@ class ShimLink:
     # --- transport ----------------------------------------------------------------------------
     def _probe(self) -> dict[str, Any]:
         self.counts['probes'] += 1
-        status, body = self._request('GET', '/')
-        if status != 200:
-            raise LinkError(f'GET / answered HTTP {status}')
-        try:
-            table = json.loads(body)
-        except (ValueError, RecursionError):
-            raise LinkError(f'GET / is not JSON ({body[:60]!r}): not a ros_shim '
-                            f'simulator') from None
-        return table if isinstance(table, dict) else {}
-
-    def _disconnect(self) -> None:
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
-
-    def _request(self, method: str, target: str) -> tuple[int, bytes]:
-        """One request on the keep-alive connection; a stale connection is retried once."""
-        for attempt in (0, 1):
-            if self._conn is None:
-                self._conn = http.client.HTTPConnection(self.host, self.port,
-                                                        timeout=self.timeout)
-            try:
-                self._conn.request(method, self.base + target,
-                                   headers={'Connection': 'keep-alive'})
-                resp = self._conn.getresponse()
-                body = resp.read(MAX_REPLY + 1)
-                if len(body) > MAX_REPLY or resp.will_close:
-                    self._disconnect()
-                return resp.status, body[:MAX_REPLY]
-            except (http.client.RemoteDisconnected, BrokenPipeError,
-                    ConnectionResetError) as exc:
-                self._disconnect()
-                if attempt:
-                    raise LinkError(f'{type(exc).__name__}: {exc}') from None
-            except (OSError, http.client.HTTPException) as exc:
-                self._disconnect()
-                reason = ('timed out' if isinstance(exc, socket.timeout) else
-                          f'{type(exc).__name__}: {exc}')
-                raise LinkError(reason) from None
-        raise LinkError('unreachable')
-
-
-def _key(f: dict[str, Any]) -> tuple:
-    """What identifies a package apart from its id (a fresh world may reuse the id)."""
-    return (f['house_number'], f['location_x'], f['location_y'], f['delivery_time'],
-            f['deadline'])
+        return self.http.probe()

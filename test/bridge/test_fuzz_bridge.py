@@ -38,8 +38,9 @@ from std_msgs.msg import Float64, String
 from apds_interfaces.msg import PackageQueue, SimEvent
 from apds_ros2 import constants as c
 from apds_ros2.bridge import values as v
-from apds_ros2.bridge.link import CONNECTED, Frame, LinkError, ShimLink
+from apds_ros2.bridge.link import CONNECTED, Frame, ShimLink
 from apds_ros2.bridge.node import RosShimBridgeNode
+from apds_ros2.bridge.transport import LinkError
 from apds_ros2.qos import EVENT, qos_for
 from apds_ros2.shim import protocol as p
 from apds_ros2.shim.harness import Spinner
@@ -368,7 +369,7 @@ def fresh_link() -> ShimLink:
     max_size=20).map(lambda d: (200, dumps(d))))
 def test_a_topic_table_connects_or_fails_as_a_transport_error(reply_):
     link = fresh_link()
-    link._request = lambda method, target: reply_
+    link.http.request = lambda method, target: reply_
     try:
         link._connected(link._probe())
     except LinkError as exc:
@@ -477,7 +478,7 @@ cycle_route = st.fixed_dictionaries({
 def test_the_read_cycle_hands_over_only_values_the_checks_accept(route):
     link = fresh_link()
     link._connected({})
-    link._request = lambda method, target: route[target.split('?')[0]]
+    link.http.request = lambda method, target: route[target.split('?')[0]]
     before = link.clock.last
     link._cycle()                     # nothing but LinkError may escape; the fake never fails
     time_ok = judged(c.TIME, p.FLOAT64, *route[c.TIME], v.parse_time)
@@ -527,7 +528,7 @@ def test_known_defects_are_refused_not_raised():
             route = dict(GOOD_ROUTE)
             route[c.TIME] = (200, reply(p.FLOAT64, 5.0 + n))
             route[topic] = (200, body)
-            link._request = lambda method, target, r=route: r[target]
+            link.http.request = lambda method, target, r=route: r[target]
             link._cycle()
             assert link.last_problem.get(topic), (topic, body[:40])
             if topic == c.TIME:
@@ -546,7 +547,7 @@ def test_posts_go_to_their_own_world_only():
             posted.append(urllib.parse.unquote(target))
             return 200, b'{}'
         return route[target]
-    link._request = answer
+    link.http.request = answer
     route = dict(GOOD_ROUTE)
     package = {'delivery_time': 2, 'deadline': 300, 'locationX': 575, 'locationY': 265,
                'houseNumber': 1, 'id': 1}
@@ -592,7 +593,7 @@ def test_what_the_apds_publishes_is_posted_or_refused_with_a_reason(posts):
             sent.append((path, urllib.parse.parse_qsl(query)[0][1]))
             return 200, b'{}'
         return GOOD_ROUTE[target]
-    link._request = answer
+    link.http.request = answer
     for topic, x, pid in posts:
         stream = topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)
         value = x if stream else ({'id': pid} if topic == c.PICKUP else {'id': pid, 'time': x})
