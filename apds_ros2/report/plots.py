@@ -2,8 +2,9 @@
 
 Per algorithm: the track with the driven path coloured by |e(t)| (``track_plot``), e(t) over
 time against eps1, eps2 and the track's half-width (``displacement_plot``), and a Gantt chart of
-each package's wait, travel and delivery (``gantt_plot``); for all algorithms together, the
-lateness of each package (``lateness_plot``). ``write_plots`` writes them all.
+each package's wait, travel and delivery (``gantt_plot``; the phases from ``analysis.phases``);
+for all algorithms together, the lateness of each package (``lateness_plot``).
+``write_plots`` writes them all.
 
 matplotlib's object API on the Agg canvas (no pyplot, no global state), PNG without a version
 stamp: the same results give the same bytes.
@@ -24,6 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from apds_ros2 import constants as c
+from apds_ros2.analysis.phases import phases, trace_array
 from apds_ros2.report import table
 from apds_ros2.track.geometry import Track, default_track
 
@@ -48,72 +50,9 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _trace(results: Results) -> np.ndarray:
-    """The pose trace as an (N, 5) array: t, x, y, theta, e."""
-    rows = results.get('trace') or []
-    return np.asarray(rows, dtype=float).reshape(-1, 5)
-
-
 def _colour(alg: str, index: int = 0) -> str:
     fallback = ('#6a3d9a', '#b15928', '#33a02c', '#e31a1c')
     return ALGORITHM_COLOURS.get(alg, fallback[index % len(fallback)])
-
-
-# --- what happened to each package, from the trace --------------------------------------------
-
-def _first_within(trace: np.ndarray, t0: float, x: float, y: float, radius: float,
-                  t1: float | None = None) -> float | None:
-    """The first trace time >= t0 (and <= t1) at most ``radius`` ft from (x, y)."""
-    if trace.size == 0:
-        return None
-    mask = trace[:, 0] >= t0 - 1e-9
-    if t1 is not None:
-        mask &= trace[:, 0] <= t1 + 1e-9
-    near = mask & (np.hypot(trace[:, 1] - x, trace[:, 2] - y) <= radius)
-    idx = np.flatnonzero(near)
-    return float(trace[idx[0], 0]) if idx.size else None
-
-
-def _stopped_since(trace: np.ndarray, t_end: float) -> float | None:
-    """When the AGV last started standing still before ``t_end`` (pose unchanged)."""
-    rows = trace[trace[:, 0] <= t_end + 1e-9]
-    if len(rows) < 2:
-        return None
-    still = np.all(np.abs(np.diff(rows[:, 1:4], axis=0)) <= 1e-6, axis=1)
-    if not still[-1]:
-        return None
-    moving = np.flatnonzero(~still)
-    return float(rows[moving[-1] + 1, 0]) if moving.size else float(rows[0, 0])
-
-
-def phases(results: Results, track: Track | None = None,
-           radius: float = c.ARRIVAL_RADIUS_FT) -> list[dict[str, Any]]:
-    """Per package, in arrival order: arrival, picked_up, at_house (the first trace time
-    after pick-up within ``radius`` of the house, else when the AGV stopped there before the
-    drop-off), dropped_off, back_at_station (first time after the drop-off within ``radius``
-    of the pickup station), deadline and lateness. Times the record lacks are None."""
-    trace = _trace(results)
-    track = track or default_track()
-    station = track.pickup
-    out = []
-    for p in sorted(results['packages'], key=lambda p: (p['arrival'], p['id'])):
-        hx, hy = p.get('location_x'), p.get('location_y')
-        if hx is None or hy is None or (hx == 0.0 and hy == 0.0):
-            house = track.houses.get(p['house'])
-            hx, hy = (house.x, house.y) if house is not None else (math.nan, math.nan)
-        picked, dropped = p.get('picked_up'), p.get('dropped_off')
-        at_house = back = None
-        if picked is not None:
-            at_house = _first_within(trace, picked, hx, hy, radius, dropped)
-            if at_house is None and dropped is not None:
-                at_house = _stopped_since(trace, dropped)
-        if dropped is not None:
-            back = _first_within(trace, dropped, station.x, station.y, radius)
-        out.append({'id': p['id'], 'house': p['house'], 'arrival': p['arrival'],
-                    'picked_up': picked, 'at_house': at_house, 'dropped_off': dropped,
-                    'back_at_station': back, 'deadline': p['deadline'],
-                    'delivery_time': p['delivery_time'], 'lateness': p.get('lateness')})
-    return out
 
 
 # --- the track ---------------------------------------------------------------------------------
@@ -168,7 +107,7 @@ def track_plot(results: Results, algorithm: str, path: Path, track: Track | None
                e_max: float | None = None) -> Path:
     """The course with the driven path coloured by |e(t)|."""
     track = track or default_track()
-    trace = _trace(results)
+    trace = trace_array(results)
     fig = _figure(10.5, 8.2)
     ax = fig.add_subplot()
     draw_track(ax, track)
@@ -215,7 +154,7 @@ def track_plot(results: Results, algorithm: str, path: Path, track: Track | None
 def displacement_plot(results: Results, algorithm: str, path: Path,
                       half_width: float | None = None, t_max: float | None = None) -> Path:
     """e(t) with the +-eps1 and +-eps2 bands and the track's half-width."""
-    trace = _trace(results)
+    trace = trace_array(results)
     if half_width is None:
         half_width = results.get('displacement', {}).get('half_width', default_track().half_width)
     fig = _figure(13, 4.8)
@@ -387,7 +326,7 @@ def write_plots(out: Path, by_algorithm: Mapping[str, Results],
     so that two processes can share the work and write the same files."""
     track = track or default_track()
     out.mkdir(parents=True, exist_ok=True)
-    traces = {alg: _trace(r) for alg, r in by_algorithm.items()}
+    traces = {alg: trace_array(r) for alg, r in by_algorithm.items()}
     e_max = max([float(np.abs(t[:, 4]).max()) for t in traces.values() if len(t)]
                 + [c.EPSILON_2_FT * 1.5])
     t_end = max([float(t[-1, 0]) for t in traces.values() if len(t)] or [1.0])

@@ -353,3 +353,20 @@ def test_bridge_skips_bad_values_and_speaks_the_older_dialect(ctx):
     posts = dict(fake.posts)
     assert posts['/AGVxVelocity'] == {'Float64': '2.5'}                # older type names
     assert json.loads(posts['/pickup']['Dictionary']) == FakeCourseSim.PACKAGE
+
+
+def test_the_bridge_command_takes_the_shared_node_options():
+    """./apds bridge's executor, controller, turn clock and algorithm are the ones every
+    command running the nodes takes (tools/options.py), with the same defaults and checks."""
+    from apds_ros2.bridge.cli import parser
+    from apds_ros2.tools.options import agv_overrides
+    args = parser('apds bridge').parse_args([])
+    assert (args.executor, args.controller, args.turn_clock, args.algorithm) == (
+        'events', 'spec', 'state', '')
+    args = parser('apds bridge').parse_args(['--controller', 'tracker', '--turn-clock', 'run',
+                                             '--algorithm', c.EDF, '--executor', 'single'])
+    assert agv_overrides(args) == {'turn_clock': 'run', 'controller': 'tracker'}
+    for bad in (['--controller', 'pid'], ['--turn-clock', 'wall'], ['--executor', 'multi'],
+                ['--algorithm', 'SJF']):
+        with pytest.raises(SystemExit):
+            parser('apds bridge').parse_args(bad)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
+from apds_ros2.analysis.phases import phases
 from apds_ros2.report import composition, diagram, plots
 from apds_ros2.report.graph import edges, is_infrastructure_service, is_infrastructure_topic
 from apds_ros2.tools import cli
@@ -226,10 +227,33 @@ def test_gantt_phases_follow_the_trace(demo):
     out, _, _ = demo
     for alg in ALGORITHMS:
         r = sim(out, alg)
-        for row in plots.phases(r):
+        for row in phases(r):
             assert row['arrival'] <= row['picked_up'] <= row['at_house'] <= row['dropped_off']
             # At the house at least delivery_time before the drop-off, and within 45 ft then.
             assert row['dropped_off'] - row['at_house'] >= row['delivery_time'] - 1e-6
             _, x, y = min(r['trace'], key=lambda s: abs(s[0] - row['at_house']))[:3]
             p = next(p for p in r['packages'] if p['id'] == row['id'])
             assert np.hypot(x - p['location_x'], y - p['location_y']) <= 45.0
+
+
+def test_the_report_renders_the_optimum_it_is_given(demo, tmp_path):
+    """write_report computes nothing: the optimum's comparison is data (or a function giving
+    it), written into results.json and report.md as given; None leaves it out."""
+    from apds_ros2.report.build import write_report
+    out, _, _ = demo
+    by_alg = {alg: {**sim(out, alg), 'wall_time': 1.0} for alg in ALGORITHMS}
+    given = {'model': 'given', 'note': 'not computed here'}
+    calls: list[int] = []
+
+    def optimum() -> dict:
+        calls.append(1)
+        return given
+    write_report(tmp_path / 'a', by_alg, plots=False, optimal=optimum)
+    assert calls == [1]
+    assert json.loads((tmp_path / 'a' / 'results.json').read_text())['optimal'] == given
+    assert '| note | not computed here |' in (tmp_path / 'a' / 'report.md').read_text()
+    write_report(tmp_path / 'b', by_alg, plots=False, optimal=None)
+    assert 'optimal' not in json.loads((tmp_path / 'b' / 'results.json').read_text())
+    assert 'Not computed' in (tmp_path / 'b' / 'report.md').read_text()
+    # The tables are the runs' whatever the optimum.
+    assert (tmp_path / 'a' / 'table.md').read_text() == (out / 'table.md').read_text()
