@@ -22,13 +22,14 @@ PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/c
         'ecs/world.py', 'ecs/scenario.py', 'track', 'system/composition.py',
         'system/offline.py', 'analysis/service.py', 'analysis/optimal.py')
 # Who may import whom, by first folder under apds_ros2/ (a module at the root is its own
-# name). A folder not named here may import any of the shared modules only.
+# name; 'folder.module' allows one module of a folder). A folder not named here may import
+# the shared modules only.
 SHARED = {'constants', 'qos', 'package', 'messages', 'node_support', 'lifecycle_node',
           'algorithm', 'lockstep', 'track'}
 MAY_IMPORT = {
     'agv': SHARED,
-    'scheduler': SHARED,
-    'delivery': SHARED | {'scheduler'},    # messages.py converts both machines' values
+    'scheduler': SHARED | {'delivery.machine'},   # the SS reads the DS's phase (recovery)
+    'delivery': SHARED,
     'manager': SHARED,
     'ecs': SHARED,
     'lockstep': {'constants', 'qos'},
@@ -100,7 +101,9 @@ def test_each_folder_imports_only_what_it_may():
             if not name.startswith('apds_ros2.') or name.count('.') < 1:
                 continue
             other = folder(name)
-            if other != own and other not in allowed and (PACKAGE / other).exists():
+            module = '.'.join(name.split('.')[1:3])
+            if (other != own and other not in allowed and module not in allowed
+                    and (PACKAGE / other).exists()):
                 wrong.append(f'{rel(path)} imports {name}')
     assert not wrong, '\n'.join(sorted(set(wrong)))
 

@@ -23,14 +23,10 @@ the files, and the workloads are independent of --jobs.
 
 from __future__ import annotations
 
-import argparse
 import multiprocessing
 import random
-import sys
-import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,51 +201,3 @@ def summarize(doc: dict[str, Any]) -> dict[str, Any]:
             'gaps': gaps, 'fcfs_vs_edf': {m: head_to_head(m) for m in METRICS},
             'max_abs_residual': residual, 'model_dispatch_matches': matches,
             'search_nodes': describe(nodes)}
-
-
-def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> int:
-    p = argparse.ArgumentParser(prog=prog, description=(
-        'Compare FCFS, EDF and the offline optimum over seeded random workloads: FCFS and '
-        'EDF simulated with run_offline, the optimum by branch and bound on the service '
-        'model and replayed in the composition. Writes experiment.json, summary.md and '
-        'experiment.png (docs/scheduling.md).'))
-    p.add_argument('--workloads', type=int, default=40, help='workloads (default 40)')
-    p.add_argument('--packages', type=int, default=8, help='packages per workload (default 8)')
-    p.add_argument('--seed', type=int, default=1, help='experiment seed (default 1)')
-    p.add_argument('--window', type=int, default=150,
-                   help='arrivals uniform in [0, WINDOW] s (default 150)')
-    p.add_argument('--slack-min', type=int, default=100,
-                   help='least deadline - arrival, s (default 100)')
-    p.add_argument('--slack-max', type=int, default=700,
-                   help='largest deadline - arrival, s (default 700)')
-    p.add_argument('--model', choices=('pose', 'table'), default='pose',
-                   help="service model of the optimum: 'pose' (exact: legs run through the "
-                        "machines, default) or 'table' (per-house constants, fast, approximate)")
-    p.add_argument('--out', default='out/experiment',
-                   help='output folder (default out/experiment)')
-    p.add_argument('--jobs', type=int, default=2, help='processes (default 2)')
-    p.add_argument('--no-plots', action='store_true', help='skip experiment.png')
-    args = p.parse_args(argv)
-    if args.workloads < 1 or args.packages < 1:
-        p.error('--workloads and --packages must be >= 1')
-    if not 0 <= args.slack_min <= args.slack_max or args.window < 0:
-        p.error('need 0 <= --slack-min <= --slack-max and --window >= 0')
-    settings = Settings(workloads=args.workloads, packages=args.packages, seed=args.seed,
-                        window=args.window, slack_min=args.slack_min,
-                        slack_max=args.slack_max, model=args.model)
-    command = ' '.join([prog, *(argv or [])])
-    started = time.monotonic()
-    doc = run(settings, jobs=args.jobs, progress=True)
-    summary = summarize(doc)
-    from apds_ros2.report import experiment as rendering  # drawing only, in the CLI
-    rendering.write(Path(args.out), doc, summary, command, plots=not args.no_plots)
-    print()
-    print((Path(args.out) / 'summary.md').read_text())
-    print(f'wrote {args.out}/experiment.json, summary.md'
-          + ('' if args.no_plots else ', experiment.png')
-          + f' in {time.monotonic() - started:.0f} s wall')
-    return 0 if summary['workloads'] == len(doc['workloads']) else 1
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -52,7 +52,6 @@ from typing import Any, Protocol
 
 from apds_ros2 import constants as c
 from apds_ros2.ecs.scenario import Scenario
-from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsOutputs
 from apds_ros2.scheduler.policies import HeapOrder
 from apds_ros2.system.composition import Composition, OfflineOptions, scenario_of
@@ -132,12 +131,7 @@ class FixedOrderScheduler(SchedulerMachine):
         self._next = 0
 
     def react(self, inp: SsInputs) -> SsOutputs:
-        arrived: list[Package] = []
-        withdrawn: list[int] = []
-        if inp.queue is not None:
-            arrived, withdrawn = self._take_queue(inp.queue, inp.t)
-        if inp.available is not None:
-            self.agv_available = inp.available
+        arrived, withdrawn = self.observe(inp)
         selected = None
         n = len(self.sequence)
         if self.agv_available and self.pending:

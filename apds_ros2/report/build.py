@@ -8,7 +8,6 @@ computed (``apds_ros2.analysis.comparison``); this package renders, it computes 
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -48,8 +47,7 @@ Optimal = Mapping[str, Any] | None
 def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
                  plots: bool = True, graph: Mapping[str, Any] | None = None,
                  optimal: Optimal | Callable[[], Optimal] = None,
-                 helper: Executor | None = None, *, optimum: str | None = None,
-                 offline_options: Any = None) -> list[Path]:
+                 helper: Executor | None = None) -> list[Path]:
     """Write the report files into ``out``; returns their paths.
 
     ``helper``: an executor of another process that draws the per-algorithm plots of every
@@ -58,9 +56,7 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
 
     ``optimal``: the optimum's comparison (``analysis.comparison.optimal_comparison``'s dict;
     None: not computed), or a function returning it, called once the helper's pictures are
-    under way so that the search and the drawing overlap. ``optimum``/``offline_options``
-    (transitional, for callers not yet passing ``optimal``): the comparison's model and
-    options, computed here through that same function.
+    under way so that the search and the drawing overlap.
 
     ``graph`` is the captured ROS graph (``apds_ros2.report.graph``); it is saved as
     graph.json and drawn as diagram.svg/png. Without one, a graph.json already in ``out`` is
@@ -83,9 +79,6 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
             if drawn is not None:
                 pictures.append(helper.submit(diagram.write, drawn, out))
                 drawn = None
-    if optimum is not None:
-        from apds_ros2.analysis.comparison import optimal_comparison
-        optimal = functools.partial(optimal_comparison, by_algorithm, optimum, offline_options)
     if callable(optimal):
         optimal = optimal()
     doc: dict[str, Any] = {alg: summary(r) for alg, r in by_algorithm.items()}

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
 from apds_ros2.algorithm import parse_algorithm
+from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides
 
 if TYPE_CHECKING:
     from concurrent.futures import Future, ProcessPoolExecutor
@@ -59,8 +60,6 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
-    from apds_ros2.agv import controllers
-    from apds_ros2.agv.machine import TURN_CLOCKS
     p.add_argument('--scenario', default='',
                    help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
     p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP,
@@ -68,15 +67,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                         'realtime: paced at --rtf times real time, to watch')
     p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
                    help='real-time factor in realtime mode (course: 2.0)')
-    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
-                   help="rclpy executor spinning the nodes: 'events' (default: "
-                        "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
-    p.add_argument('--turn-clock', choices=TURN_CLOCKS, default='state',
-                   help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
-                        "('state', default) or since the run started ('run')")
-    p.add_argument('--controller', choices=controllers.NAMES, default=controllers.SPEC,
-                   help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
-                        'tracking controller (docs/agv.md)')
+    add_node_options(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
 
 
@@ -84,8 +75,7 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
     from apds_ros2.system.bringup import RunOptions
     return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                       algorithm=algorithm, results_file=results_file, executor=args.executor,
-                      agv_overrides={'turn_clock': args.turn_clock,
-                                     'controller': args.controller},
+                      agv_overrides=agv_overrides(args),
                       sim_overrides={'seed': args.seed})
 
 
@@ -179,17 +169,22 @@ def demo(argv: Sequence[str]) -> int:
              'no diagram')
     elif not capture.complete:
         _say(f'graph: captured without {", ".join(missing(capture.graph))}')
+    from functools import partial
+
+    from apds_ros2.agv.controllers import SPEC
     from apds_ros2.agv.machine import AgvParams
+    from apds_ros2.analysis.comparison import optimal_comparison
     from apds_ros2.report.build import write_report
     from apds_ros2.system.offline import OfflineOptions
     optimum = args.optimum
-    if optimum == 'table' and args.controller != 'spec':
+    if optimum == 'table' and args.controller != SPEC:
         optimum = 'exact'     # the table was measured with the spec's controller
     offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
                              agv=AgvParams(turn_clock=args.turn_clock))
     try:
         written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
-                               optimum=optimum, offline_options=offline, helper=worker)
+                               optimal=partial(optimal_comparison, by_alg, optimum, offline),
+                               helper=worker)
     finally:
         if worker is not None:
             worker.shutdown()
@@ -253,8 +248,7 @@ def run(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog='./apds run', description=(
         'Bring up the APDS nodes in one process, with the ECS simulator unless --no-sim.'))
     add_run_options(p)
-    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
-                   help="initial algorithm (default: the scenario's)")
+    add_algorithm(p, "the scenario's")
     p.add_argument('--results', default='', help='write the simulator results JSON here')
     p.add_argument('--no-sim', action='store_true',
                    help='APDS only: drive an external simulator (./apds sim, or the bridge)')
@@ -283,13 +277,13 @@ def _delegate(module: str, prog: str) -> Callable[[Sequence[str]], int]:
 
 for _name, _summary, _module in (
         ('experiment', 'FCFS vs EDF vs the optimum over many seeded random workloads',
-         'apds_ros2.analysis.experiment'),
+         'apds_ros2.tools.experiment'),
         ('epsilon', 'why two thresholds: the AGV with eps1 = eps2 against the spec\'s 7/10 ft',
-         'apds_ros2.analysis.epsilon'),
+         'apds_ros2.tools.epsilon'),
         ('sim', 'the ECS simulator alone, with its ros_shim HTTP endpoint and web page',
          'apds_ros2.tools.sim'),
         ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
-         'apds_ros2.bridge.cli'),
+         'apds_ros2.tools.bridge'),
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
          'apds_ros2.tools.bench'),
         ('soak', 'random packages, the package books audited at every step, faults injected',

@@ -1,6 +1,6 @@
 """The command-line options every command that runs APDS or simulator nodes shares, written
-once: ``./apds run``/``demo`` (tools/cli.py), ``./apds sim`` (shim/sim_cli.py) and
-``./apds bridge`` (bridge/cli.py) all take them with the same names, choices and defaults.
+once: ``./apds run``/``demo`` (tools/cli.py), ``./apds sim`` (tools/sim.py) and
+``./apds bridge`` (tools/bridge.py) all take them with the same names, choices and defaults.
 
 Nothing here imports rclpy: a parser is built (and ``--help`` answered) before ROS starts.
 """
@@ -15,8 +15,6 @@ from apds_ros2.agv.controllers import NAMES as CONTROLLERS
 from apds_ros2.agv.controllers import SPEC
 from apds_ros2.agv.machine import TURN_CLOCKS
 
-EXECUTORS = ('events', 'single')      # the first is the default (system.bringup.EXECUTORS)
-
 
 def command_parser(prog: str, description: str, epilog: str = '') -> argparse.ArgumentParser:
     """A command's parser whose description and epilog keep their line breaks."""
@@ -25,7 +23,7 @@ def command_parser(prog: str, description: str, epilog: str = '') -> argparse.Ar
 
 
 def add_executor(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--executor', choices=EXECUTORS, default=EXECUTORS[0],
+    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
                    help="rclpy executor spinning the nodes: 'events' (default: "
                         "rclpy.experimental.EventsExecutor, ~4x faster here) or 'single'")
 

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from apds_ros2 import constants as c
+from apds_ros2.tools.options import add_algorithm, add_executor, command_parser
 
 # The course simulator's own behaviour: an empty queue that fills from Add to Q and
 # /addRequest, and a clock that never ends.
@@ -49,15 +50,14 @@ def scenario_path(name: str, workdir: Path) -> str:
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=(
+    p = command_parser(
+        prog, (
             'Run the ECS simulator with the course\'s ros_shim HTTP endpoint and a web page\n'
             'like the course simulator\'s window, in one process, until Ctrl-C.\n\n'
             'Course programs (ros_shim.py, either version) find it at http://localhost:3000\n'
             '(GET / is their start-up probe). The project\'s APDS drives it over ROS 2 from\n'
             'another shell in the same ROS_DOMAIN_ID:  ./apds run --no-sim --mode realtime'),
-        epilog=(
+        (
             'endpoints:\n'
             '  GET  /                      the topic table (topic -> type name)\n'
             '  GET  /<topic>               latest value under every alias of its type\n'
@@ -74,13 +74,11 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--scenario', default='interactive',
                    help="'interactive' (default: empty queue, no end, like the course "
                         "simulator), a shipped scenario (table1, single, ...) or a YAML file")
-    p.add_argument('--algorithm', choices=c.ALGORITHMS, default='',
-                   help="initial algorithm (default: the scenario's)")
+    add_algorithm(p, "the scenario's")
     p.add_argument('--seed', type=int, default=0, help='seed of the Add to Q generator')
     p.add_argument('--results', default='',
                    help='write the judge\'s results JSON here when the scenario ends')
-    p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
-                   help="rclpy executor: 'events' (EventsExecutor, default) or 'single'")
+    add_executor(p)
     p.add_argument('--duration', type=float, default=math.inf,
                    help='stop by itself after this many wall seconds (default: run until '
                         'Ctrl-C)')

@@ -16,6 +16,8 @@ from apds_ros2.analysis import optimal as op
 from apds_ros2.analysis import service as sv
 from apds_ros2.system.composition import Composition
 from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.tools import epsilon as eps_cli
+from apds_ros2.tools import experiment as ex_cli
 
 TINY = ex.Settings(workloads=3, packages=4, seed=5, model='table')
 
@@ -23,7 +25,7 @@ TINY = ex.Settings(workloads=3, packages=4, seed=5, model='table')
 @pytest.fixture(scope='module')
 def tiny(tmp_path_factory) -> tuple[dict, dict]:
     out = tmp_path_factory.mktemp('experiment')
-    code = ex.main(['--workloads', '3', '--packages', '4', '--seed', '5', '--model', 'table',
+    code = ex_cli.main(['--workloads', '3', '--packages', '4', '--seed', '5', '--model', 'table',
                     '--jobs', '2', '--out', str(out)])
     assert code == 0
     doc = json.loads((out / 'experiment.json').read_text())
@@ -135,10 +137,10 @@ def test_modes_read_back_from_the_trace_are_the_agvs():
 
 
 def test_epsilon_main_writes_its_files(tmp_path):
-    assert eps.main(['--duration', '30', '--pairs', '7/10,10/10', '--noise', '0',
+    assert eps_cli.main(['--duration', '30', '--pairs', '7/10,10/10', '--noise', '0',
                      '--out', str(tmp_path)]) == 0
     doc = json.loads((tmp_path / 'epsilon.json').read_text())
     assert [(r['eps1'], r['eps2']) for r in doc['drive']] == [(7.0, 10.0), (10.0, 10.0)]
     assert (tmp_path / 'epsilon.md').read_text().startswith('# eps1 and eps2')
     with pytest.raises(SystemExit):
-        eps.main(['--pairs', '10/7'])
+        eps_cli.main(['--pairs', '10/7'])

@@ -360,7 +360,7 @@ def test_bridge_skips_bad_values_and_speaks_the_older_dialect(ctx):
 def test_the_bridge_command_takes_the_shared_node_options():
     """./apds bridge's executor, controller, turn clock and algorithm are the ones every
     command running the nodes takes (tools/options.py), with the same defaults and checks."""
-    from apds_ros2.bridge.cli import parser
+    from apds_ros2.tools.bridge import parser
     from apds_ros2.tools.options import agv_overrides
     args = parser('apds bridge').parse_args([])
     assert (args.executor, args.controller, args.turn_clock, args.algorithm) == (
