@@ -17,9 +17,6 @@ from typing import Any
 from apds_ros2 import constants as c
 from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS, MAX_TIME_S
 
-LOCKSTEP = 'lockstep'
-REALTIME = 'realtime'
-MODES = (LOCKSTEP, REALTIME)
 DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.MANAGER_NODE)
 
 # Bounds past which a parameter is a mistake (docs/reliability.md): a run with them would not
@@ -35,7 +32,7 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('track_file', '', "Track YAML (docs/track.md); '' = the course track."),
     ('scenario_file', '', "Scenario YAML (docs/simulator.md); '' = Table 1 (table1.yaml)."),
     ('algorithm', '', "Initial algorithm, FCFS or EDF; '' = the scenario's."),
-    ('mode', LOCKSTEP, "'lockstep': step when every participant has answered (deterministic); "
+    ('mode', c.LOCKSTEP, "'lockstep': step when every participant has answered (deterministic); "
                        "'realtime': step on a wall timer."),
     ('real_time_factor', c.COURSE_REAL_TIME_FACTOR,
      'realtime mode: simulation seconds per wall second (the course runs at 2.0).'),
@@ -88,8 +85,8 @@ def validate(values: dict[str, Any]) -> SimConfig:
             _fail(name, f'no such file: {v[name]}')
     if v['algorithm'] not in ('', *c.ALGORITHMS):
         _fail('algorithm', f"must be '', {' or '.join(c.ALGORITHMS)}, got {v['algorithm']!r}")
-    if v['mode'] not in MODES:
-        _fail('mode', f"must be {' or '.join(MODES)}, got {v['mode']!r}")
+    if v['mode'] not in c.MODES:
+        _fail('mode', f"must be {' or '.join(c.MODES)}, got {v['mode']!r}")
     for name in ('real_time_factor', 'step', 'request_period', 'off_track_limit',
                  'lockstep_ack_timeout'):
         x = v[name]

@@ -38,7 +38,7 @@ from apds_interfaces.msg import (
 from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
-from apds_ros2.ecs.config import LOCKSTEP, PARAMETERS, checked_config
+from apds_ros2.ecs.config import PARAMETERS, checked_config
 from apds_ros2.ecs.random_requests import RandomRequests
 from apds_ros2.ecs.scenario import ScenarioRunner, load_inputs
 from apds_ros2.lockstep.coordinator import LockstepCoordinator
@@ -86,7 +86,7 @@ class EcsSimNode(Node):
         self._sent_queue_version = -1
         self._sent_algorithm: str | None = None
         self._pending_adds: list[PackageRequest] = []
-        self._lockstep = cfg.mode == LOCKSTEP
+        self._lockstep = cfg.mode == c.LOCKSTEP
 
         outputs = [(Float64, topic) for topic in (
             c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,

@@ -54,6 +54,8 @@ NODES: tuple[NodeSpec, ...] = (SIM, AGV, SS_FCFS, SS_EDF, DS, MANAGER)
 MANAGED: tuple[NodeSpec, ...] = tuple(n for n in NODES if n.managed)
 MANAGED_NAMES: tuple[str, ...] = tuple(n.name for n in MANAGED)
 NAMES: tuple[str, ...] = tuple(n.name for n in NODES)
+# The lockstep barrier's members: every node but the simulator, which runs the barrier.
+LOCKSTEP_MEMBERS: tuple[str, ...] = tuple(n.name for n in NODES if n is not SIM)
 
 
 def node(name: str) -> NodeSpec:
@@ -128,9 +130,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
             'scenario_file': options.scenario, 'algorithm': options.algorithm,
             'results_file': options.results_file if results_file is None else results_file,
             **options.sim_overrides}
-        if extra_participants and options.lockstep:
-            from apds_ros2.ecs.config import DEFAULT_PARTICIPANTS
-            members = values.get('lockstep_participants', DEFAULT_PARTICIPANTS)
+        if options.lockstep:
+            members = values.get('lockstep_participants', LOCKSTEP_MEMBERS)
             values['lockstep_participants'] = [*members, *extra_participants]
         return values
     values = {'lockstep': options.lockstep}

@@ -112,3 +112,19 @@ def test_all_three_runners_run_the_described_nodes(monkeypatch: pytest.MonkeyPat
         if system is not None:
             system.close()
         rclpy.shutdown(context=context)
+
+
+def test_the_simulator_waits_for_the_described_nodes() -> None:
+    """The lockstep members a runner gives the simulator are the description's; the
+    simulator's own default (a standalone ``ros2 run apds_ros2 ecs_sim``) and
+    config/ecs_sim.yaml say the same, so none of the three can drift from the others."""
+    import yaml
+
+    from apds_ros2.ecs.config import DEFAULT_PARTICIPANTS
+    lockstep = d.SystemOptions(mode=c.LOCKSTEP)
+    assert d.parameters(d.SIM, lockstep)['lockstep_participants'] == list(d.LOCKSTEP_MEMBERS)
+    assert 'lockstep_participants' not in d.parameters(d.SIM, d.SystemOptions(mode=c.REALTIME))
+    assert tuple(DEFAULT_PARTICIPANTS) == d.LOCKSTEP_MEMBERS
+    config = yaml.safe_load((d.config_dir() / 'ecs_sim.yaml').read_text())
+    assert tuple(config[c.SIM_NODE]['ros__parameters']['lockstep_participants']) == \
+        d.LOCKSTEP_MEMBERS
