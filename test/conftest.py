@@ -1,16 +1,33 @@
-"""Shared fixtures: a fresh rclpy context per test, an executor spun on a thread."""
+"""Shared fixtures (from ``kit``), the DDS isolation guard, and the kinds of test.
+
+Every test carries markers registered in setup.cfg, set per module (``pytestmark``) or per
+test where a module mixes kinds:
+
+* ``unit``: pure code, no ROS graph, no process of its own; seconds for all of them
+  (``./apds test -m unit``).
+* ``graph``: real rclpy nodes over real DDS in the test's process.
+* ``system``: whole runs: the bringup, offline runs of a whole workload, subprocesses, several
+  processes, a browser.
+* ``fuzz``: property tests (hypothesis). A long pure one (thousands of cases) is ``fuzz``
+  alone, a quick pure one ``unit`` too, one over DDS ``graph`` too. APDS_FUZZ_SCALE scales
+  the bridge's case counts.
+* ``slow``: a minute or more each (Table 1 through the bridge, the long fault schedule).
+
+``-m 'not slow'`` leaves the slow ones out, ``-m 'unit or fuzz'`` runs everything pure; CI
+(.ci/run) runs everything. A test with no kind, or with two of unit/graph/system, fails the
+collection, so no test hides from ``-m``.
+"""
 
 from __future__ import annotations
 
 import os
-import threading
 from collections.abc import Iterator
 
 import pytest
-import rclpy
-from rclpy._rclpy_pybind11 import InvalidHandle
+from kit.ros import Spinner, ros_context
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+
+WHERE = ('unit', 'graph', 'system')   # where a test runs: exactly one, or none if pure fuzz
 
 
 @pytest.fixture(scope='session', autouse=True)
@@ -21,59 +38,30 @@ def _isolated_dds() -> None:
         pytest.exit('run the tests through ./apds test (it claims an isolated ROS_DOMAIN_ID)', 2)
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Fail the collection if a test has no kind, or two places to run."""
+    wrong = []
+    for item in items:
+        where = [k for k in WHERE if item.get_closest_marker(k)]
+        fuzz = item.get_closest_marker('fuzz') is not None
+        if len(where) > 1 or not (where or fuzz):
+            wrong.append(f'{item.nodeid}: {where + ["fuzz"] * fuzz or "no kind"}')
+    if wrong:
+        raise pytest.UsageError('each test needs one of the markers unit, graph, system (and '
+                                'fuzz alone for a pure property test):\n  '
+                                + '\n  '.join(wrong[:20]))
+
+
 @pytest.fixture
 def context() -> Iterator[Context]:
-    """A fresh rclpy context, shut down after the test."""
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
+    """A fresh rclpy context in this run's domain, shut down after the test."""
+    with ros_context() as ctx:
         yield ctx
-    finally:
-        if ctx.ok():
-            rclpy.shutdown(context=ctx)
-
-
-class SpinningExecutor:
-    """A SingleThreadedExecutor spun on its own thread; joined on teardown."""
-
-    def __init__(self, ctx: Context) -> None:
-        self.executor = SingleThreadedExecutor(context=ctx)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._nodes: list = []
-
-    def _run(self) -> None:
-        while not self._stop.is_set() and self.executor.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except InvalidHandle:
-                # A test destroyed a node (removed from the executor on its own thread) while
-                # this spin held its entities in the wait set: the next spin no longer has it.
-                continue
-
-    def add(self, *nodes) -> None:
-        for node in nodes:
-            self._nodes.append(node)
-            self.executor.add_node(node)
-
-    def start(self) -> SpinningExecutor:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
-        self.executor.shutdown(timeout_sec=1)
-        for node in self._nodes:
-            node.destroy_node()
 
 
 @pytest.fixture
-def spinning(context: Context) -> Iterator[SpinningExecutor]:
-    """An executor spinning on a thread in the test's context."""
-    ex = SpinningExecutor(context)
-    ex.start()
-    try:
-        yield ex
-    finally:
-        ex.stop()
+def spinning(context: Context) -> Iterator[Spinner]:
+    """The production executor kind spinning on a thread in the test's context; nodes added
+    to it are destroyed at teardown, after the thread is joined."""
+    with Spinner(context) as spinner:
+        yield spinner

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from rclpy.lifecycle import LifecycleNode
 from rclpy.node import Node
 
 from apds_ros2.node_support import destroy_node
+
+pytestmark = pytest.mark.graph
 
 LIFECYCLE_SERVICES = ('get_state', 'change_state', 'get_available_states',
                       'get_available_transitions', 'get_transition_graph')

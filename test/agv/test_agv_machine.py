@@ -13,6 +13,8 @@ from apds_ros2.agv import machine as m
 from apds_ros2.agv.machine import AgvInputs, AgvParams, AgvState, Mode
 from apds_ros2.track.geometry import build_track
 
+pytestmark = pytest.mark.unit
+
 P = AgvParams()
 EPS1, EPS2 = P.epsilon_1, P.epsilon_2
 RATE = math.pi / 16

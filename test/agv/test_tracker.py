@@ -10,6 +10,8 @@ from apds_ros2.agv.tracker import TrackerParams, TrackerState, initial_state, re
 from apds_ros2.ecs.world import World
 from apds_ros2.track.geometry import default_track
 
+pytestmark = pytest.mark.unit
+
 P = TrackerParams()
 
 

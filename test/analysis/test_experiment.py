@@ -29,6 +29,7 @@ def tiny(tmp_path_factory) -> tuple[dict, dict]:
     return doc, {'out': out}
 
 
+@pytest.mark.unit
 def test_workloads_follow_their_settings():
     s = ex.Settings(workloads=2, packages=30, seed=9)
     w = ex.workload(s, 1)
@@ -41,6 +42,7 @@ def test_workloads_follow_their_settings():
     assert [r['at'] for r in w['requests']] == sorted(r['at'] for r in w['requests'])
 
 
+@pytest.mark.system
 def test_tiny_experiment_writes_its_files(tiny):
     doc, where = tiny
     out = where['out']
@@ -53,6 +55,7 @@ def test_tiny_experiment_writes_its_files(tiny):
         assert set(s['stats'][name]) == set(ex.METRICS)
 
 
+@pytest.mark.system
 def test_tiny_experiment_is_deterministic(tiny):
     """Workloads 0 and 1 again, in one process and as an experiment of two: the same
     records as the three-workload run on two processes."""
@@ -61,6 +64,7 @@ def test_tiny_experiment_is_deterministic(tiny):
     assert json.loads(json.dumps(again['workloads'])) == doc['workloads'][:2]
 
 
+@pytest.mark.system
 def test_tiny_experiment_numbers_are_the_simulators(tiny):
     doc, _ = tiny
     for rec in doc['workloads']:
@@ -82,6 +86,7 @@ def test_tiny_experiment_numbers_are_the_simulators(tiny):
                 rec['policies'][alg]['max_lateness'] - opt['max_lateness'], abs=1e-6)
 
 
+@pytest.mark.system
 def test_with_the_exact_model_the_optimum_is_never_beaten_in_the_simulator():
     doc = ex.run(ex.Settings(workloads=2, packages=3, seed=2, model='pose'), jobs=1)
     for rec in doc['workloads']:
@@ -105,6 +110,7 @@ def drives() -> dict[tuple[float, float, float], dict]:
     return out
 
 
+@pytest.mark.system
 def test_eps1_equal_eps2_switches_more_than_the_spec(drives):
     spec = drives[(7.0, 10.0, 0.0)]
     assert spec['laps'] >= 1 and spec['max_abs_e'] > 0
@@ -114,6 +120,7 @@ def test_eps1_equal_eps2_switches_more_than_the_spec(drives):
             assert drives[(*pair, noise)]['switches'] > spec['switches'], (pair, noise)
 
 
+@pytest.mark.system
 def test_without_hysteresis_noise_makes_the_machine_chatter(drives):
     spec = drives[(7.0, 10.0, 1.0)]
     for pair in ((10.0, 10.0), (7.0, 7.0)):
@@ -122,6 +129,7 @@ def test_without_hysteresis_noise_makes_the_machine_chatter(drives):
         assert noisy['switches'] > 2 * spec['switches']
 
 
+@pytest.mark.unit
 def test_modes_read_back_from_the_trace_are_the_agvs():
     comp = sv.Composition(OfflineOptions(scenario={
         'name': 'one', 'end': {'all_delivered': True, 'max_time': 500},
@@ -133,6 +141,7 @@ def test_modes_read_back_from_the_trace_are_the_agvs():
     assert {'straight', 'turn_around', 'stop'} <= set(modes)
 
 
+@pytest.mark.unit
 def test_epsilon_main_writes_its_files(tmp_path):
     assert eps.main(['--duration', '30', '--pairs', '7/10,10/10', '--noise', '0',
                      '--out', str(tmp_path)]) == 0

@@ -55,11 +55,13 @@ def same_objective(a: op.Solution, b: op.Solution) -> bool:
 
 
 # --- the composition and the links -----------------------------------------------------------
+@pytest.mark.system
 def test_composition_reproduces_run_offline(table1, table1_compositions):
     for alg in c.ALGORITHMS:
         assert results_equal(table1_compositions[alg].results(), table1[alg]), alg
 
 
+@pytest.mark.system
 def test_leg_records_show_the_one_step_links_and_the_calibrated_directions(
         table1_compositions):
     for comp in table1_compositions.values():
@@ -73,6 +75,7 @@ def test_leg_records_show_the_one_step_links_and_the_calibrated_directions(
         assert records[0].side == sv.START and records[0].waited is False
 
 
+@pytest.mark.unit
 def test_fixed_order_scheduler_waits_for_the_next_in_its_order():
     ss = sv.FixedOrderScheduler(c.FCFS, sequence=(2, 1))
     p1 = Package(1, 1, 0, 0, 1.0, 100.0, 0.0)
@@ -83,6 +86,7 @@ def test_fixed_order_scheduler_waits_for_the_next_in_its_order():
     assert ss.react(SsInputs(t=0.3, available=True)).selected.id == 1
 
 
+@pytest.mark.system
 def test_replaying_a_simulated_order_reproduces_the_run(table1):
     edf = table1[c.EDF]
     replay = sv.simulate_order(sv.simulated_order(edf), OfflineOptions(algorithm=c.FCFS))
@@ -90,6 +94,7 @@ def test_replaying_a_simulated_order_reproduces_the_run(table1):
     assert {p['id']: p['dropped_off'] for p in replay['packages']} == drops
 
 
+@pytest.mark.system
 def test_jobs_from_the_scenario_are_the_ecs_packages(table1):
     assert sv.jobs_from_scenario('') == sv.jobs_from_results(table1[c.FCFS])
     jobs = sv.jobs_from_scenario({'end': {'max_time': 10}, 'requests': [
@@ -98,12 +103,14 @@ def test_jobs_from_the_scenario_are_the_ecs_packages(table1):
     assert [(j.id, j.house, j.release) for j in jobs] == [(1, 2, 0.1), (2, 1, 5.0)]
 
 
+@pytest.mark.unit
 def test_ticks():
     assert sv.tick_of(2) == 20 and sv.tick_of(2.05) == 21 and sv.tick_of(0) == 0
     assert [sv.wait_ticks(d) for d in (0, 0.1, 1, 6, 1.25)] == [1, 1, 10, 60, 13]
 
 
 # --- the models against the simulator -------------------------------------------------------
+@pytest.mark.system
 def test_pose_model_reproduces_table1(table1):
     model = sv.PoseModel()
     for alg in c.ALGORITHMS:
@@ -116,6 +123,7 @@ def test_pose_model_reproduces_table1(table1):
     assert model.legs_run == 14   # FCFS: 8 legs; EDF shares its first two houses (3, 2)
 
 
+@pytest.mark.system
 def test_table_model_reproduces_table1_within_its_tolerance(table1):
     model = sv.calibrated_model()
     for alg in c.ALGORITHMS:
@@ -124,6 +132,7 @@ def test_table_model_reproduces_table1_within_its_tolerance(table1):
         assert r['packages'][0]['drop_residual'] == 0.0   # the first leg, from the start pose
 
 
+@pytest.mark.unit
 def test_table_model_knows_the_ways_round():
     m = sv.calibrated_model()
     # The AGV goes back the way it came from house 1 (nearly opposite the station) and from
@@ -135,6 +144,7 @@ def test_table_model_knows_the_ways_round():
 
 
 # --- branch and bound -----------------------------------------------------------------------
+@pytest.mark.fuzz
 def test_branch_and_bound_equals_brute_force():
     rng = random.Random(20240501)
     models = [sv.calibrated_model(), sv.calibrated_model().uniform()]
@@ -152,6 +162,7 @@ def test_branch_and_bound_equals_brute_force():
     assert checked == 300
 
 
+@pytest.mark.fuzz
 def test_branch_and_bound_equals_brute_force_on_the_exact_model():
     """Houses 2 and 3 only, three packages: the 14 legs are shared by every instance."""
     rng = random.Random(99)
@@ -165,6 +176,7 @@ def test_branch_and_bound_equals_brute_force_on_the_exact_model():
     assert model.legs_run <= 14
 
 
+@pytest.mark.unit
 def test_branch_and_bound_never_worse_than_fcfs_or_edf():
     rng = random.Random(7)
     model = sv.calibrated_model()
@@ -178,6 +190,7 @@ def test_branch_and_bound_never_worse_than_fcfs_or_edf():
                                  (best.max_lateness, best.timeline.latest_drop))
 
 
+@pytest.mark.unit
 def test_the_search_prunes():
     rng = random.Random(3)
     jobs = random_jobs(rng, 9, slack=(30, 300))
@@ -192,6 +205,7 @@ def equal_back(model: sv.TableModel) -> sv.TableModel:
                          return_direction=u.return_direction, name='equal-back')
 
 
+@pytest.mark.unit
 def test_jackson_edf_is_optimal_for_max_lateness_when_all_released_at_zero():
     """With service independent of the sequence and the same return time for every house,
     1||Lmax: EDF (earliest due date) is optimal. With a return time b_h per house it is
@@ -210,6 +224,7 @@ def test_jackson_edf_is_optimal_for_max_lateness_when_all_released_at_zero():
         assert abs(edd.max_lateness - best_u.max_lateness) <= 1e-6
 
 
+@pytest.mark.unit
 def test_jackson_can_fail_under_the_calibrated_model():
     """The real service depends on the sequence (turn-arounds) and on the house (return
     time), so plain EDF is not always optimal even with every package at t = 0."""
@@ -226,6 +241,7 @@ def test_jackson_can_fail_under_the_calibrated_model():
 
 
 # --- compare ----------------------------------------------------------------------------------
+@pytest.mark.system
 def test_compare_table1_with_the_table_model(table1):
     result = op.compare(table1, sv.calibrated_model())
     assert set(result) >= {c.FCFS, c.EDF, op.OPTIMAL}
@@ -241,6 +257,7 @@ def test_compare_table1_with_the_table_model(table1):
     assert opt['predicted']['max_lateness'] <= result[c.EDF]['predicted']['max_lateness']
 
 
+@pytest.mark.system
 def test_compare_refuses_different_workloads(table1):
     other = run_offline(OfflineOptions(scenario={
         'name': 'one', 'end': {'all_delivered': True, 'max_time': 500},

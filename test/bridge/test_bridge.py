@@ -9,20 +9,20 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import socket
 import threading
 import time
-import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, ClassVar
 
 import pytest
-import rclpy
+from kit import nodes as kit_nodes
+from kit.course_server import CourseServer
+from kit.nodes import Driver
+from kit.ros import Spinner
+from kit.waits import free_port
+from kit.waits import wait_until as wait
 from rclpy.context import Context
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from std_msgs.msg import Float64, String
@@ -31,8 +31,7 @@ from apds_interfaces.msg import PackageQueue, PickupRequest
 from apds_ros2 import constants as c
 from apds_ros2.bridge.link import CONNECTED, LOST, WAITING
 from apds_ros2.bridge.node import RosShimBridgeNode
-from apds_ros2.qos import qos_for
-from apds_ros2.shim.harness import Spinner, scenario_file, second_domain, sim_endpoint
+from apds_ros2.shim.harness import scenario_file, second_domain, sim_endpoint
 from apds_ros2.system.bringup import ApdsSystem, RunOptions
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import default_track
@@ -47,49 +46,21 @@ TIGHT = [Parameter('backoff_initial', value=0.02), Parameter('backoff_max', valu
          Parameter('drain_period', value=0.001)]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
-def wait(predicate, timeout: float = 10.0, what: str = ''):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f'timed out waiting for {what or predicate}')
-
-
 @pytest.fixture
-def ctx() -> Iterator[Context]:
+def ctx(context: Context) -> Context:
     """A context in this run's own domain d (the APDS's and the bridge's side)."""
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        yield context
-    finally:
-        if context.ok():
-            rclpy.shutdown(context=context)
+    return context
 
 
-class Listener(Node):
+HEARD = {c.TIME: Float64, c.ANGLE_POSITION: Float64, c.ANGLE_POSITION_SPEC: Float64,
+         c.X_POSITION: Float64, c.REQUEST: PackageQueue, c.ALGORITHM: String}
+
+
+class Listener(kit_nodes.Listener):
     """Records what the bridge publishes."""
 
     def __init__(self, context: Context) -> None:
-        super().__init__('bridge_test_listener', context=context)
-        self.got: dict[str, list] = {}
-        for msg_type, topic in ((Float64, c.TIME), (Float64, c.ANGLE_POSITION),
-                                (Float64, c.ANGLE_POSITION_SPEC), (Float64, c.X_POSITION),
-                                (PackageQueue, c.REQUEST), (String, c.ALGORITHM)):
-            self.got[topic] = []
-            self.create_subscription(msg_type, topic,
-                                     lambda m, t=topic: self.got[t].append(m), qos_for(topic))
-
-    def values(self, topic: str) -> list:
-        return [m.data for m in list(self.got[topic])]
+        super().__init__(context, HEARD, 'bridge_test_listener')
 
 
 # --- APDS <-> bridge <-> HTTP <-> endpoint <-> simulator ---------------------------------
@@ -174,20 +145,21 @@ def check_agreement(results: dict, direct: dict, stats: dict) -> None:
           f' ft; frames {stats["frames"]}/{results["steps"]} steps')
 
 
+@pytest.mark.system
 def test_apds_through_the_bridge_delivers_like_the_direct_path(ctx, tmp_path):
     scenario = scenario_file(tmp_path / 'small.yaml', SMALL, max_time=900.0)
     check_agreement(*run_through_bridge(ctx, scenario))
 
 
-@pytest.mark.skipif(not os.environ.get('APDS_SLOW_TESTS'),
-                    reason='Table 1 through the bridge takes ~2.5 min per algorithm: '
-                           'APDS_SLOW_TESTS=1 runs it')
+@pytest.mark.system
+@pytest.mark.slow                   # Table 1 through the bridge: ~2.5 min per algorithm
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize('algorithm', ['FCFS', 'EDF'])
 def test_table1_through_the_bridge(ctx, algorithm):
     check_agreement(*run_through_bridge(ctx, '', algorithm, timeout=400.0))
 
 
+@pytest.mark.system
 def test_simulator_in_edf_switches_an_apds_started_in_fcfs(ctx, tmp_path):
     # The bridge hands over /algorithm before the first step (settle_period), so the APDS
     # has switched before its delivery service first reports the AGV available.
@@ -205,6 +177,7 @@ def test_simulator_in_edf_switches_an_apds_started_in_fcfs(ctx, tmp_path):
 
 
 # --- not there yet, going away, coming back ----------------------------------------------
+@pytest.mark.graph
 def test_bridge_waits_loses_and_reconnects(ctx):
     port = free_port()
     bridge = RosShimBridgeNode(context=ctx, url=f'http://127.0.0.1:{port}',
@@ -238,12 +211,10 @@ def test_bridge_waits_loses_and_reconnects(ctx):
 
 
 # --- an older-version simulator, with bad values ------------------------------------------
-class FakeCourseSim(ThreadingHTTPServer):
+class FakeCourseSim(CourseServer):
     """A ros_shim simulator of the older kind (plain type names, the spec's /AVGanglePosition
-    only) that now and then answers nonsense."""
+    only, a connection per request) that now and then answers nonsense."""
 
-    daemon_threads = True
-    allow_reuse_address = True
     TABLE: ClassVar[dict[str, str]] = {
         '/time': 'Float64', '/AGVxPosition': 'Float64', '/AGVyPosition': 'Float64',
         '/AVGanglePosition': 'Float64', '/displacement': 'Float64', '/request': 'List',
@@ -253,12 +224,10 @@ class FakeCourseSim(ThreadingHTTPServer):
                                          'locationY': 115, 'houseNumber': 3, 'id': 4}
 
     def __init__(self) -> None:
-        super().__init__(('127.0.0.1', 0), FakeHandler)
+        super().__init__(table=self.TABLE, keep_alive=False)
         self.t = 0.0
         self.n = 0
         self.time_polls = 0
-        self.posts: list[tuple[str, dict]] = []
-        self.lock = threading.Lock()
 
     def answer(self, path: str) -> tuple[int, bytes]:
         with self.lock:
@@ -273,7 +242,7 @@ class FakeCourseSim(ThreadingHTTPServer):
                 self.t += 0.1
                 return 200, json.dumps({'Float64': round(self.t, 1)}).encode()
         if path == '/':
-            return 200, json.dumps(self.TABLE).encode()
+            return super().answer(path)
         if path == '/AVGanglePosition':
             return 200, b'{"Float64": 1.25}'
         if path in ('/AGVxPosition', '/AGVyPosition', '/displacement'):
@@ -286,42 +255,17 @@ class FakeCourseSim(ThreadingHTTPServer):
         return 404, b'{"error": "no such topic"}'
 
 
-class FakeHandler(BaseHTTPRequestHandler):
-    server: FakeCourseSim
-    protocol_version = 'HTTP/1.0'           # no keep-alive: a connection per request
+class Writer(Driver):
+    """Publishes what the APDS would: velocity commands and pickups."""
 
-    def log_message(self, *args: Any) -> None:
-        pass
-
-    def _reply(self, status: int, body: bytes) -> None:
-        self.send_response(status)
-        self.send_header('Content-Length', str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-
-    def do_GET(self) -> None:
-        self._reply(*self.server.answer(urllib.parse.urlsplit(self.path).path))
-
-    def do_POST(self) -> None:
-        split = urllib.parse.urlsplit(self.path)
-        query = dict(urllib.parse.parse_qsl(split.query))
-        with self.server.lock:
-            self.server.posts.append((split.path, query))
-        self._reply(200, json.dumps({k: v for k, v in query.items()}).encode())
-
-
-class Writer(Node):
     def __init__(self, context: Context) -> None:
-        super().__init__('bridge_test_writer', context=context)
-        self.vx = self.create_publisher(Float64, c.X_VELOCITY, qos_for(c.X_VELOCITY))
-        self.pickup = self.create_publisher(PickupRequest, c.PICKUP, qos_for(c.PICKUP))
+        super().__init__(context, {c.X_VELOCITY: Float64, c.PICKUP: PickupRequest},
+                         'bridge_test_writer')
 
 
+@pytest.mark.graph
 def test_bridge_skips_bad_values_and_speaks_the_older_dialect(ctx):
-    fake = FakeCourseSim()
-    server = threading.Thread(target=fake.serve_forever, kwargs={'poll_interval': 0.05},
-                              daemon=True)
-    server.start()
+    fake = FakeCourseSim().start()
     bridge = RosShimBridgeNode(context=ctx, url=f'http://127.0.0.1:{fake.server_port}')
     listener, writer = Listener(ctx), Writer(ctx)
     spinner = Spinner(ctx, [bridge, listener, writer]).start()
@@ -329,14 +273,13 @@ def test_bridge_skips_bad_values_and_speaks_the_older_dialect(ctx):
         wait(lambda: len(listener.values(c.TIME)) > 30, 10, '/time through the bridge')
         wait(lambda: bridge.stats()['unparsed'].get(c.REQUEST, 0) > 0, 10, 'a bad queue')
         wait(lambda: listener.got[c.REQUEST] and listener.values(c.ALGORITHM), 5, 'state')
-        wait(lambda: writer.vx.get_subscription_count() > 0, 5, 'the bridge subscribing')
-        writer.vx.publish(Float64(data=2.5))
-        writer.pickup.publish(PickupRequest(id=4, time=1.0))
+        wait(lambda: writer.matched(c.X_VELOCITY), 5, 'the bridge subscribing')
+        writer.publish(c.X_VELOCITY, Float64(data=2.5))
+        writer.publish(c.PICKUP, PickupRequest(id=4, time=1.0))
         wait(lambda: len(fake.posts) >= 2, 5, 'posts')
     finally:
         spinner.stop()
-        fake.shutdown()
-        fake.server_close()
+        fake.close()
     stats = bridge.stats()
     assert stats['state'] == CONNECTED and stats['losses'] == 0
     assert stats['unparsed'][c.TIME] > 0, stats

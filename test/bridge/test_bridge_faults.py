@@ -25,7 +25,6 @@ import itertools
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -37,6 +36,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from kit.waits import free_port
+from kit.waits import wait_until as wait
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,6 +52,8 @@ from apds_ros2.qos import qos_for
 from apds_ros2.shim.harness import scenario_file, second_domain, sim_endpoint
 from apds_ros2.system.bringup import ApdsSystem, RunOptions
 
+pytestmark = pytest.mark.system
+
 ROOT = Path(__file__).resolve().parents[2]
 RTF = 10.0
 BACKOFF = (0.05, 0.4)          # the bridge's back-off here: first delay, longest delay (s)
@@ -59,23 +62,6 @@ PARAMS = [Parameter('backoff_initial', value=BACKOFF[0]),
           Parameter('settle_period', value=0.2), Parameter('poll_period', value=0.003)]
 TWO = [{'at': 2, 'delivery_time': 2, 'house': 3, 'deadline': 400},
        {'at': 4, 'delivery_time': 1, 'house': 2, 'deadline': 500}]
-SLOW = bool(os.environ.get('APDS_SLOW_TESTS'))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
-def wait(predicate, timeout: float, what: str) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f'timed out ({timeout:g} s) waiting for {what}')
 
 
 class TimeListener(Node):
@@ -161,11 +147,13 @@ def ds_phase(system: ApdsSystem) -> tuple[Phase, int]:
 KILL_AT = [('carrying', lambda ph, pid, n: ph is Phase.TO_HOUSE and pid),
            ('returning', lambda ph, pid, n: ph is Phase.RETURNING)]
 DELIVERING = ('delivering', lambda ph, pid, n: ph is Phase.DELIVERING)
-SCHEDULE = [*KILL_AT, DELIVERING] * 2 if SLOW else KILL_AT
+SCHEDULES = [pytest.param(KILL_AT, id='2-kills', marks=pytest.mark.timeout(240)),
+             pytest.param([*KILL_AT, DELIVERING] * 2, id='6-kills',
+                          marks=[pytest.mark.slow, pytest.mark.timeout(600)])]
 
 
-@pytest.mark.timeout(600 if SLOW else 240)
-def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path):
+@pytest.mark.parametrize('schedule', SCHEDULES)
+def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path, schedule):
     scenario = scenario_file(tmp_path / 'two.yaml', TWO, max_time=900.0)
     port = free_port()
     log = tmp_path / 'sim.log'
@@ -176,7 +164,7 @@ def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path
         with apds_with_bridge(context, sim.url) as (system, bridge, listener):
             wait(lambda: system.manager.active, 30, 'the APDS to come up')
             link = bridge.link
-            for n, (where, when) in enumerate(SCHEDULE):
+            for n, (where, when) in enumerate(schedule):
                 wait(sim.up, 60, f'simulator {n} to serve')
                 wait(lambda n=n: link.state == CONNECTED and link.ids.world == n, 20,
                      f'the bridge in world {n}')
@@ -205,7 +193,7 @@ def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path
     finally:
         sim.stop()
     results = json.loads(sim.results.read_text())
-    kills = len(SCHEDULE)
+    kills = len(schedule)
     print(f'\n{kills} kills survived in {time.monotonic() - started:.0f} s: outages {outages}; '
           f'bridge {stats}; last world: delivered {results["delivered"]}, refusals '
           f'{results["refusals"]}; DS delivered {delivered_by_ds} over all worlds')

@@ -15,23 +15,24 @@ passes exactly.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
 import os
-import threading
-import time
 import urllib.parse
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 import pytest
 import rclpy
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from kit import nodes as kit_nodes
+from kit.course_server import CourseServer
+from kit.ros import Spinner
+from kit.waits import wait_until
 from rclpy.context import Context
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 
@@ -40,10 +41,10 @@ from apds_ros2 import constants as c
 from apds_ros2.bridge import values as v
 from apds_ros2.bridge.link import CONNECTED, Frame, LinkError, ShimLink
 from apds_ros2.bridge.node import RosShimBridgeNode
-from apds_ros2.qos import EVENT, qos_for
 from apds_ros2.shim import protocol as p
-from apds_ros2.shim.harness import Spinner
 from apds_ros2.track.geometry import default_track
+
+pytestmark = pytest.mark.fuzz
 
 FAST = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 SCALE = float(os.environ.get('APDS_FUZZ_SCALE', '1'))   # e.g. 0.05 for a quick look
@@ -504,6 +505,7 @@ def test_the_read_cycle_hands_over_only_values_the_checks_accept(route):
         assert topic in link.unparsed and reason
 
 
+@pytest.mark.unit
 def test_known_defects_are_refused_not_raised():
     """The replies that once escaped the worker's decoding (and restarted it with a 5 s
     pause) or reached the APDS: deep nesting, numbers too large for a float, look-alike
@@ -536,6 +538,7 @@ def test_known_defects_are_refused_not_raised():
                 assert getattr(link.inbox[-1], field[topic]) is None
 
 
+@pytest.mark.unit
 def test_posts_go_to_their_own_world_only():
     link = fresh_link()
     link._connected({})
@@ -613,79 +616,19 @@ def test_what_the_apds_publishes_is_posted_or_refused_with_a_reason(posts):
 
 
 # --- a real bridge node on a real HTTP server ------------------------------------------------
-class FuzzSim(ThreadingHTTPServer):
-    """A ros_shim simulator on loopback answering whatever the test sets, counting GETs."""
-
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self) -> None:
-        super().__init__(('127.0.0.1', 0), FuzzHandler)
-        self.lock = threading.Lock()
-        self.routes: dict[str, tuple[int, bytes]] = dict(GOOD_ROUTE)
-        self.gets: dict[str, int] = {}
-
-    def set(self, routes: dict[str, tuple[int, bytes]]) -> None:
-        with self.lock:
-            self.routes.update(routes)
-
-    def count(self, path: str) -> int:
-        with self.lock:
-            return self.gets.get(path, 0)
-
-    def answer(self, path: str) -> tuple[int, bytes]:
-        with self.lock:
-            self.gets[path] = self.gets.get(path, 0) + 1
-            if path == '/':
-                return 200, json.dumps(p.topic_table()).encode()
-            return self.routes.get(path, (404, b'{"error": "no such topic"}'))
+HEARD = {c.TIME: Float64, c.X_POSITION: Float64, c.Y_POSITION: Float64,
+         c.ANGLE_POSITION: Float64, c.ANGLE_POSITION_SPEC: Float64, c.DISPLACEMENT: Float64,
+         c.REQUEST: PackageQueue, c.ALGORITHM: String, c.APDS_EVENTS: SimEvent}
 
 
-class FuzzHandler(BaseHTTPRequestHandler):
-    server: FuzzSim
-    protocol_version = 'HTTP/1.1'
-
-    def log_message(self, *args: Any) -> None:
-        pass
-
-    def _reply(self, status: int, body: bytes) -> None:
-        self.send_response(status)
-        self.send_header('Content-Length', str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-
-    def do_GET(self) -> None:
-        self._reply(*self.server.answer(urllib.parse.urlsplit(self.path).path))
-
-    def do_POST(self) -> None:
-        self._reply(200, b'{}')
-
-
-class Listener(Node):
+class Listener(kit_nodes.Listener):
     """Everything the bridge publishes to the APDS."""
 
     def __init__(self, context: Context) -> None:
-        super().__init__('fuzz_bridge_listener', context=context)
-        self.lock = threading.Lock()
-        self.got: dict[str, list[Any]] = {}
-        for msg_type, topic in ((Float64, c.TIME), (Float64, c.X_POSITION),
-                                (Float64, c.Y_POSITION), (Float64, c.ANGLE_POSITION),
-                                (Float64, c.ANGLE_POSITION_SPEC), (Float64, c.DISPLACEMENT),
-                                (PackageQueue, c.REQUEST), (String, c.ALGORITHM)):
-            self.got[topic] = []
-            self.create_subscription(msg_type, topic, lambda m, t=topic: self._got(t, m),
-                                     qos_for(topic))
-        self.got[c.APDS_EVENTS] = []
-        self.create_subscription(SimEvent, c.APDS_EVENTS,
-                                 lambda m: self._got(c.APDS_EVENTS, m), EVENT)
-
-    def _got(self, topic: str, msg: Any) -> None:
-        with self.lock:
-            self.got[topic].append(msg)
+        super().__init__(context, HEARD, 'fuzz_bridge_listener')
 
     def values(self, topic: str) -> list[Any]:
-        with self.lock:
-            msgs = list(self.got[topic])
+        msgs = self.messages(topic)
         if topic == c.REQUEST:
             return [queue_fields(m) for m in msgs]
         if topic == c.APDS_EVENTS:
@@ -699,14 +642,7 @@ def queue_fields(msg: PackageQueue) -> list[dict[str, Any]]:
              'deadline': q.deadline} for q in msg.packages]
 
 
-def wait(predicate, timeout: float = 5.0, what: str = '') -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.002)
-    raise AssertionError(f'timed out waiting for {what or predicate}')
+wait = functools.partial(wait_until, interval=0.002)     # the bridge polls every 2 ms
 
 
 @pytest.fixture(scope='module')
@@ -714,10 +650,7 @@ def live() -> Iterator[dict[str, Any]]:
     """A bridge node polling a FuzzSim, and a listener, spun for the whole module."""
     ctx = Context()
     rclpy.init(context=ctx)
-    sim = FuzzSim()
-    server = threading.Thread(target=sim.serve_forever, kwargs={'poll_interval': 0.05},
-                              daemon=True)
-    server.start()
+    sim = CourseServer(GOOD_ROUTE, table=p.topic_table()).start()
     bridge = RosShimBridgeNode(context=ctx, url=f'http://127.0.0.1:{sim.server_port}',
                                parameter_overrides=[
                                    Parameter('poll_period', value=0.002),
@@ -734,8 +667,7 @@ def live() -> Iterator[dict[str, Any]]:
                'steps': 0}
     finally:
         spinner.stop()
-        sim.shutdown()
-        sim.server_close()
+        sim.close()
         if ctx.ok():
             rclpy.shutdown(context=ctx)
 
@@ -762,6 +694,7 @@ BAD_TIME = {'negative': reply(p.FLOAT64, -1.0), 'nan': reply(p.FLOAT64, math.nan
 LIVE_STEPS = examples(150)
 
 
+@pytest.mark.graph
 @settings(FAST, max_examples=LIVE_STEPS)
 @given(step=node_step)
 def test_a_live_bridge_publishes_only_good_values_and_each_exactly(live, step):
@@ -817,6 +750,7 @@ def test_a_live_bridge_publishes_only_good_values_and_each_exactly(live, step):
     assert bridge.published['errors'] == 0
 
 
+@pytest.mark.graph
 def test_a_live_bridge_says_why_on_apds_events(live):
     """Runs after the fuzz above (same module fixture): each topic that got a bad value has
     its refusal on /apds/events, naming the topic and the reason."""
@@ -833,5 +767,6 @@ def test_a_live_bridge_says_why_on_apds_events(live):
           f'{bridge.stats()["unparsed"]}, {len(events)} events')
 
 
+@pytest.mark.unit
 def test_an_empty_frame_has_no_queue():
     assert Frame(time=None).queue is None

@@ -13,6 +13,8 @@ from apds_ros2.delivery.machine import Action, DsInputs, DsParams, DsState, Phas
 from apds_ros2.package import Package
 from apds_ros2.track.geometry import CCW, CW, build_track
 
+pytestmark = pytest.mark.unit
+
 # A 600 x 300 ft rectangle (perimeter 1800 ft, exact in floating point). Arc length runs
 # counter-clockwise on screen: down the left side, right along the bottom, up the right side.
 # The pickup is mid left side; houses sit 27 ft off the road, so an AGV on the road 36 ft

@@ -27,6 +27,8 @@ from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD, LockstepParticipant
 from apds_ros2.qos import qos_for
 
+pytestmark = pytest.mark.graph
+
 TIMEOUT = 15.0
 DT = 0.1
 DRIVER = 'ecs_test_driver'

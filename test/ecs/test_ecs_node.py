@@ -25,6 +25,8 @@ from apds_ros2.ecs.node import EcsSimNode
 from apds_ros2.ecs.synthetic import HOUSES, PICKUP, write_course_like_track
 from apds_ros2.qos import qos_for
 
+pytestmark = pytest.mark.graph
+
 TIMEOUT = 10.0
 TYPES = {c.TIME: Float64, c.CLOCK: Clock, c.X_POSITION: Float64, c.Y_POSITION: Float64,
          c.ANGLE_POSITION: Float64, c.ANGLE_POSITION_SPEC: Float64, c.DISPLACEMENT: Float64,

@@ -17,6 +17,8 @@ from apds_ros2.ecs.scenario import (
 from apds_ros2.ecs.synthetic import course_like_track
 from apds_ros2.track.geometry import DEFAULT_TRACK, load_track
 
+pytestmark = pytest.mark.unit
+
 TABLE1 = [  # arrival, delivery time, house, deadline (spec Table 1)
     (2, 3, 3, 140), (3, 5, 2, 1005), (6, 1, 2, 250), (11, 6, 1, 700),
     (12, 2, 3, 900), (13, 1, 3, 1500), (20, 1, 2, 1500), (22, 2, 1, 5000)]

@@ -13,6 +13,8 @@ from apds_ros2.ecs import world as w
 from apds_ros2.ecs.scenario import ScenarioRunner, parse_scenario
 from apds_ros2.ecs.synthetic import HOUSES, PICKUP, course_like_track
 
+pytestmark = pytest.mark.unit
+
 DT = 0.1
 TRACK = course_like_track()
 

@@ -16,6 +16,8 @@ from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
 from apds_ros2.track.geometry import default_track
 
+pytestmark = pytest.mark.fuzz
+
 TRACK = default_track()
 HOUSES = {n: (p.x, p.y) for n, p in TRACK.houses.items()}
 STATION = (TRACK.pickup.x, TRACK.pickup.y)
@@ -70,6 +72,7 @@ def test_add_rule_refuses_with_a_reason_or_records_exactly(house, delivery_time,
     assert [q.id for q in world.queue] == [d.package_id]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(('args', 'reason'), [
     ((1, 3600.5, 100.0), 'delivery_time must be at most 3600 s'),
     ((1, 1.0, -1.0), 'deadline must be between 0 and 1e+07 s'),
@@ -83,6 +86,7 @@ def test_add_rule_new_bounds(args, reason):
     assert not d.accepted and reason in d.reason
 
 
+@pytest.mark.unit
 def test_queue_is_bounded(monkeypatch):
     monkeypatch.setattr(w, 'MAX_QUEUE', 300)
     world = w.World(TRACK)
@@ -122,6 +126,7 @@ def test_velocities_refused_or_applied_and_the_world_stays_finite(commands, topi
     assert len(world.trace) == len(commands) + 1
 
 
+@pytest.mark.unit
 def test_the_largest_velocity_for_long_keeps_the_world_finite():
     world = w.World(TRACK, substeps=1)
     assert world.set_velocity(w.MAX_SPEED_FTPS, -w.MAX_SPEED_FTPS, w.MAX_TURN_RATE_RADPS).accepted

@@ -7,13 +7,14 @@ new type is covered without touching this file."""
 from __future__ import annotations
 
 import array
+import functools
 import importlib
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
+from kit import waits as kit_waits
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosidl_parser.definition import (
@@ -157,6 +158,7 @@ def srv_type(name: str):
 
 
 # --- discovery --------------------------------------------------------------------------------
+@pytest.mark.unit
 def test_every_interface_file_is_built_and_discovered():
     assert len(MSG_NAMES) >= 13
     assert len(SRV_NAMES) >= 4
@@ -174,6 +176,7 @@ ALL_SERIALISABLE = (
        for n in SRV_NAMES for part in ('Request', 'Response', 'Event')])
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('get_type', [g for _, g in ALL_SERIALISABLE],
                          ids=[n for n, _ in ALL_SERIALISABLE])
 def test_builder_populates_every_field(get_type):
@@ -181,6 +184,7 @@ def test_builder_populates_every_field(get_type):
 
 
 # --- serialisation without DDS ---------------------------------------------------------------
+@pytest.mark.unit
 @pytest.mark.parametrize('get_type', [g for _, g in ALL_SERIALISABLE],
                          ids=[n for n, _ in ALL_SERIALISABLE])
 def test_serialisation_round_trip_keeps_every_field(get_type):
@@ -196,15 +200,10 @@ def test_serialisation_round_trip_keeps_every_field(get_type):
 
 
 # --- publish / subscribe over DDS ------------------------------------------------------------
-def wait_until(predicate, timeout: float = WAIT_S) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+wait_until = functools.partial(kit_waits.wait_until, timeout=WAIT_S)
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('name', MSG_NAMES)
 def test_message_over_dds(name, context, spinning):
     t = msg_type(name)
@@ -228,6 +227,7 @@ def test_message_over_dds(name, context, spinning):
 
 
 # --- services over DDS ------------------------------------------------------------------------
+@pytest.mark.graph
 @pytest.mark.parametrize('name', SRV_NAMES)
 def test_service_over_dds(name, context, spinning):
     t = srv_type(name)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from kit.waits import wait_until
 from lifecycle_msgs.msg import State
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -22,14 +23,7 @@ from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.edf_node import EdfSchedulerNode
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
 
-
-def wait_until(predicate, timeout=10.0, what='condition'):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f'timed out waiting for {what}')
+pytestmark = pytest.mark.graph
 
 
 def lifecycle_id(node) -> int:

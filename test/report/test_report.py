@@ -20,6 +20,8 @@ from apds_ros2.report import diagram, plots
 from apds_ros2.report.graph import edges, is_infrastructure_service, is_infrastructure_topic
 from apds_ros2.tools import cli
 
+pytestmark = pytest.mark.system
+
 ALGORITHMS = ('FCFS', 'EDF')
 # Three packages to the two houses nearest the station; the deadlines run against arrival
 # order, so FCFS and EDF deliver in different orders.

@@ -24,6 +24,8 @@ from apds_ros2.scheduler.policies import (
     fcfs_key,
 )
 
+pytestmark = pytest.mark.unit
+
 FAST = settings(max_examples=150, deadline=None, database=None)
 
 
@@ -349,6 +351,7 @@ ops = st.lists(st.one_of(
 ), max_size=60)
 
 
+@pytest.mark.fuzz
 @FAST
 @given(ops=ops, start=st.sampled_from(c.ALGORITHMS))
 def test_property_switches_lose_nothing_and_select_nothing_twice(ops, start):
@@ -449,6 +452,7 @@ heap_ops = st.lists(st.one_of(
 ), min_size=1, max_size=120)
 
 
+@pytest.mark.fuzz
 @FAST
 @given(ops=heap_ops, algorithm=st.sampled_from(c.ALGORITHMS))
 def test_heap_order_agrees_with_naive_scan(ops, algorithm):

@@ -3,8 +3,8 @@ are in the snapshot it hands over (SchedulerNode.on_deactivate feeds them to the
 
 from __future__ import annotations
 
-import time
-
+import pytest
+from kit.waits import wait_until as _wait
 from rclpy.node import Node
 
 from apds_interfaces.msg import Availability, PackageQueue, PackageRequest
@@ -13,14 +13,7 @@ from apds_ros2 import constants as c
 from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
 
-
-def _wait(predicate, timeout: float = 10.0) -> bool:
-    give_up = time.monotonic() + timeout
-    while time.monotonic() < give_up:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
+pytestmark = pytest.mark.graph
 
 
 def test_inputs_with_no_tick_before_deactivation_are_handed_over(context, spinning):

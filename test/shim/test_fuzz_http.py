@@ -44,6 +44,8 @@ from apds_ros2.shim.harness import (
 )
 from apds_ros2.track.geometry import default_track
 
+pytestmark = [pytest.mark.graph, pytest.mark.fuzz]
+
 FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True,
                 database=None)
 TRACK = default_track()

@@ -25,6 +25,8 @@ from apds_ros2 import constants as c
 from apds_ros2.shim.harness import scenario_file, sim_endpoint
 from apds_ros2.track.geometry import default_track
 
+pytestmark = pytest.mark.system
+
 TRACK = default_track()
 RTF = 5.0
 SPEED = 30.0            # ft/s

@@ -25,6 +25,7 @@ T = p.TOPICS
 
 
 # --- the pure protocol ---------------------------------------------------------------------
+@pytest.mark.unit
 def test_topic_table_lists_every_course_topic_and_the_vehicle_namespace():
     table = p.topic_table()
     for topic in (c.REQUEST, c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION,
@@ -36,6 +37,7 @@ def test_topic_table_lists_every_course_topic_and_the_vehicle_namespace():
     assert '/1/request' not in table
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(('path', 'topic'), [
     ('/AGVxVelocity', c.X_VELOCITY), ('/1/AGVxVelocity', c.X_VELOCITY),
     ('/1/displacement', c.DISPLACEMENT), ('/1/AGVanglePosition', c.ANGLE_POSITION),
@@ -44,6 +46,7 @@ def test_resolve_topic(path, topic):
     assert p.resolve_topic(path).name == topic
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(('path', 'status'), [
     ('/nope', 404), ('/2/AGVxVelocity', 404), ('/1/request', 404), ('/../etc', 400),
     ('/a b', 400), ('//time', 400)])
@@ -57,6 +60,7 @@ def q(text: str) -> list[tuple[str, str]]:
     return urllib.parse.parse_qsl(text, keep_blank_values=True)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(('query', 'value'), [
     ('Float64=3.5', 3.5), ('std_msgs%2FFloat64=-2', -2.0), ('Float64=%223.5%22', 3.5),
     ('std_msgs/Int64=7', 7.0), ('Float64=1e-3', 0.001)])
@@ -65,6 +69,7 @@ def test_float_values_raw_or_json(query, value):
     assert v == value and name in p.accepted_names(T[c.X_VELOCITY])
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('query', ['Float64=abc', 'Float64=NaN', 'Float64=Infinity',
                                    'Float64=true', 'Float64=', 'Float64=1&Float64=2',
                                    'String=3', 'Float64=1&std_msgs/Float64=1', ''])
@@ -74,12 +79,14 @@ def test_float_values_refused(query):
     assert err.value.status == 400 and err.value.reason
 
 
+@pytest.mark.unit
 def test_dictionary_json_encoded_under_any_alias():
     for name in ('Dictionary', 'std_msgs/Dictionary', 'nav_msgs/Delivery', 'String'):
         query = urllib.parse.urlencode({name: json.dumps({'id': 3})})
         assert p.parse_query(q(query), T[c.PICKUP]) == (name, {'id': 3})
 
 
+@pytest.mark.unit
 def test_dictionary_keys_only_form_is_refused_with_the_fix():
     # requests.post(url, params={'Dictionary': {...}}) sends the dict's keys alone.
     query = urllib.parse.urlencode({'Dictionary': {'houseNumber': 1, 'deadline': 9}},
@@ -93,6 +100,7 @@ def test_dictionary_keys_only_form_is_refused_with_the_fix():
         p.parse_query(q('Dictionary=id'), T[c.PICKUP])
 
 
+@pytest.mark.unit
 def test_bare_package_id_on_pickup_and_delivered():
     assert p.parse_query(q('Int64=4'), T[c.PICKUP])[1] == {'id': 4}
     assert p.parse_query(q('Dictionary=4'), T[c.DELIVERED])[1] == {'id': 4}
@@ -102,6 +110,7 @@ def test_bare_package_id_on_pickup_and_delivered():
         p.parse_query(q('Int64=4.5'), T[c.PICKUP])
 
 
+@pytest.mark.unit
 def test_algorithm_values():
     assert p.parse_query(q('String=EDF'), T[c.ALGORITHM])[1] == 'EDF'
     assert p.parse_query(q('std_msgs/String=%22FCFS%22'), T[c.ALGORITHM])[1] == 'FCFS'
@@ -110,6 +119,7 @@ def test_algorithm_values():
         p.algorithm_name('LIFO')
 
 
+@pytest.mark.unit
 def test_add_request_fields_and_their_refusals():
     fields = p.add_request_fields({'delivery_time': 1, 'locationX': 575, 'locationY': 265,
                                    'houseNumber': 1, 'deadline': 500})
@@ -125,6 +135,7 @@ def test_add_request_fields_and_their_refusals():
             p.add_request_fields(bad)
 
 
+@pytest.mark.unit
 def test_queue_round_trip_and_reply_aliases():
     entry = p.course_package(3, 2, 313.0, 443.0, 5.0, 1005.0)
     assert list(entry) == list(p.COURSE_KEYS)
@@ -142,6 +153,7 @@ def test_queue_round_trip_and_reply_aliases():
         'Float64': None, 'std_msgs/Float64': None}
 
 
+@pytest.mark.fuzz
 @settings(max_examples=300, deadline=None)
 @given(topic=st.sampled_from(sorted(t for t in T if T[t].writable)),
        name=st.sampled_from(['Float64', 'std_msgs/Float64', 'Dictionary', 'String',
@@ -193,12 +205,14 @@ def _post(url: str, topic: str, name: str, value: str) -> tuple[int, dict]:
     return status, body
 
 
+@pytest.mark.graph
 def test_get_root_is_the_topic_table_in_json(ep):
     status, body, headers = _req(ep.url, '/')
     assert status == 200 and headers['Content-Type'] == 'application/json'
     assert body == p.topic_table()
 
 
+@pytest.mark.graph
 def test_every_alias_of_every_readable_topic(ep):
     for name, topic in T.items():
         body = _get(ep.url, name)
@@ -210,6 +224,7 @@ def test_every_alias_of_every_readable_topic(ep):
     _wait(lambda: _get(ep.url, '/time')['Float64'] > t0)
 
 
+@pytest.mark.graph
 def test_add_request_json_then_queue_with_course_keys(ep):
     package = {'delivery_time': 1, 'locationX': 575, 'locationY': 265, 'houseNumber': 1,
                'deadline': 500}
@@ -223,6 +238,7 @@ def test_add_request_json_then_queue_with_course_keys(ep):
     assert status == 400 and 'json.dumps' in body['error']
 
 
+@pytest.mark.graph
 def test_velocities_raw_json_and_namespaced_reach_the_simulator(ep):
     world = ep.sim.world
     assert _post(ep.url, '/AGVxVelocity', 'Float64', '1.5') == (
@@ -236,6 +252,7 @@ def test_velocities_raw_json_and_namespaced_reach_the_simulator(ep):
     _wait(lambda: world.vx == 0.0 and world.vy == 0.0)
 
 
+@pytest.mark.graph
 def test_algorithm_switch_both_spellings(ep):
     assert _post(ep.url, '/algorithm', 'String', 'EDF') == (200, {'String': 'EDF',
                                                                   'topic': c.ALGORITHM})
@@ -247,6 +264,7 @@ def test_algorithm_switch_both_spellings(ep):
     assert status == 400 and 'unknown algorithm' in body['error']
 
 
+@pytest.mark.graph
 def test_pickup_refused_by_the_simulator_is_still_a_valid_publish(ep):
     status, body = _post(ep.url, '/pickup', 'Dictionary', json.dumps({'id': 999}))
     assert status == 200 and body['Dictionary'] == {'id': 999}
@@ -254,11 +272,13 @@ def test_pickup_refused_by_the_simulator_is_still_a_valid_publish(ep):
                       for e in _get(ep.url, '/ui/state')['events']))
 
 
+@pytest.mark.graph
 def test_writing_a_simulator_topic_is_answered_but_ignored(ep):
     status, body = _post(ep.url, '/AGVxPosition', 'Float64', '5')
     assert status == 200 and 'Float64' in body and 'ignored' in body
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize(('method', 'path', 'status'), [
     ('GET', '/nope', 404), ('GET', '/2/time', 404), ('POST', '/nope?Float64=1', 404),
     ('POST', '/AGVxVelocity', 400), ('POST', '/AGVxVelocity?Float64=fast', 400),
@@ -292,6 +312,7 @@ def _raw(ep, data: bytes) -> bytes:
     return b''.join(chunks)
 
 
+@pytest.mark.graph
 def test_garbage_on_the_wire_never_crashes_the_server(ep):
     for data in (b'GARBAGE\r\n\r\n', b'GET\r\n\r\n', b'\x00\xff\xfe\r\n\r\n',
                  b'GET /time HTTP/1.1\r\n' + b'X: y\r\n' * 200 + b'\r\n',
@@ -308,6 +329,7 @@ def test_garbage_on_the_wire_never_crashes_the_server(ep):
     assert ep.shim.snapshot.ui_state()['http']['errors'] > 0
 
 
+@pytest.mark.graph
 def test_post_body_form_is_accepted_and_keep_alive_works(ep):
     status, body, _ = _req(ep.url, '/AGVxVelocity', 'POST', b'Float64=0.0')
     assert status == 200 and body['Float64'] == 0.0
@@ -322,6 +344,7 @@ def test_post_body_form_is_accepted_and_keep_alive_works(ep):
         conn.close()
 
 
+@pytest.mark.graph
 def test_page_files_and_track_are_served(ep):
     for path, kind in (('/ui/', 'text/html'), ('/ui/app.js', 'text/javascript'),
                        ('/ui/style.css', 'text/css')):
@@ -333,6 +356,7 @@ def test_page_files_and_track_are_served(ep):
     assert set(track['houses']) == {'1', '2', '3'}
 
 
+@pytest.mark.graph
 def test_reset_button_empties_the_queue_and_brings_the_agv_home(ep):
     world = ep.sim.world
     _post(ep.url, '/AGVyVelocity', 'Float64', '20')
@@ -350,6 +374,7 @@ def test_reset_button_empties_the_queue_and_brings_the_agv_home(ep):
     assert (world.x, world.y) == (world.track.pickup.x, world.track.pickup.y)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('value', ['３.５', '٣', '1_000', 10**400, 'nan', float('inf'), True, None])
 def test_float_value_takes_ascii_finite_numbers_only(value):
     with pytest.raises(ValueError):

@@ -16,6 +16,8 @@ import pytest
 from apds_ros2 import constants as c
 from apds_ros2.shim.harness import scenario_file, sim_endpoint
 
+pytestmark = pytest.mark.system
+
 CHROMIUM = shutil.which('chromium')
 DRIVER = shutil.which('chromedriver')
 assert CHROMIUM and DRIVER, ('no headless browser: ./apds setup installs it '

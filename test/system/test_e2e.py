@@ -21,6 +21,8 @@ from apds_ros2.system.bringup import ApdsSystem, RunOptions
 from apds_ros2.system.offline import OfflineOptions, results_equal, run_offline
 from apds_ros2.track.geometry import default_track
 
+pytestmark = pytest.mark.system
+
 TRACK = default_track()
 HOUSES = {n: (p.x, p.y) for n, p in TRACK.houses.items()}
 PICKUP = (TRACK.pickup.x, TRACK.pickup.y)

@@ -30,6 +30,8 @@ from apds_ros2.messages import (
 )
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs
 
+pytestmark = pytest.mark.fuzz
+
 FAST = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 EXTREMES = [0, -1, 1e300, -1e300, math.inf, -math.inf, math.nan, 10 ** 30, 10 ** 400, 5e-324,
             2 ** 63, True, None, '', '12', 'two', [], {}]
@@ -100,6 +102,7 @@ def test_a_scenario_file_runs_or_is_refused_naming_file_and_field(tmp_path_facto
     assert runner.issued_all
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(('text', 'problem'), [
     ('end: {max_time: 10}\nstart: {x: 1' + '0' * 400 + ', y: 1, theta: 0}',
      'cannot be read as a scenario: OverflowError'),
@@ -126,6 +129,7 @@ def test_scenario_defects_found_by_fuzzing_are_refused_at_start(tmp_path, text, 
     assert str(err.value).startswith(f'{path}: ') and problem in str(err.value)
 
 
+@pytest.mark.unit
 def test_the_parser_defects_are_still_there_for_its_owner():
     """Reported, not fixed here (apds_ros2/ecs/scenario.py is another engineer's): a number
     too large for a float is not a ScenarioError."""
@@ -133,6 +137,7 @@ def test_the_parser_defects_are_still_there_for_its_owner():
         parse_scenario({'end': {'max_time': 10}, 'start': {'x': 10 ** 400, 'y': 1, 'theta': 0}})
 
 
+@pytest.mark.unit
 def test_the_bound_on_requests_is_the_documented_one():
     assert MAX_SCENARIO_REQUESTS == 100_000
 
@@ -172,6 +177,7 @@ def test_parameters_are_accepted_or_refused_naming_the_parameter(values):
     assert len(set(cfg.lockstep_participants)) == len(cfg.lockstep_participants)
 
 
+@pytest.mark.unit
 def test_parameter_defects_found_by_fuzzing():
     base = {name: default for name, default, _ in PARAMETERS}
     for name, value, problem in (
@@ -234,6 +240,7 @@ def test_a_ds_checkpoint_is_loaded_exactly_or_refused(phase, package, waiting, r
     assert again == s
 
 
+@pytest.mark.graph
 @settings(FAST, max_examples=2000)
 @given(pending=st.lists(package_msgs(), max_size=6),
        dispatched=st.lists(st.integers(1, 8), max_size=6), available=st.booleans())
@@ -297,6 +304,7 @@ def test_the_ss_never_selects_a_package_twice_nor_one_not_queued(steps, algorith
         assert not set(m.order.ids()) & m.dispatched
 
 
+@pytest.mark.graph
 def test_ds_selection_guard(context):
     """A selection is taken once: repeats of the package on board or kept, ones that left the
     queue, and unschedulable ones are ignored; at the station a refused selection makes the DS
@@ -329,6 +337,7 @@ def test_ds_selection_guard(context):
         ds.destroy_node()
 
 
+@pytest.mark.graph
 def test_a_flood_of_add_requests_between_steps_is_bounded(context):
     """In lockstep /addRequest waits for the next step; a flood while the world waits (for
     its members to join, say) is refused beyond MAX_PENDING_ADDS, each with a reason."""

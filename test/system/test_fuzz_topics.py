@@ -52,6 +52,8 @@ from apds_ros2.scheduler.edf_node import EdfSchedulerNode
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
 from apds_ros2.track.geometry import load_track
 
+pytestmark = [pytest.mark.graph, pytest.mark.fuzz]
+
 DT = 0.1
 TIMEOUT = 30.0              # wall s for one batch to be answered (a loaded 2-core machine)
 DRIVER = 'fuzz_driver'

@@ -25,6 +25,8 @@ from apds_ros2.system.multiproc import (
 )
 from apds_ros2.tools.bench import lock_free_domain
 
+pytestmark = pytest.mark.system
+
 # Two packages, the second with the earlier deadline, and a switch to EDF between them: the
 # barrier, both SS nodes, the manager's hand-over and a pick-up all happen in 25 sim s.
 SCENARIO = {

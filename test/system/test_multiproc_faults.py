@@ -35,6 +35,8 @@ from apds_ros2.system.multiproc import MultiprocRun, ProcessOptions, run_process
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.tools.bench import lock_free_domain
 
+pytestmark = pytest.mark.system
+
 # The FOUR scenario of test/system/test_reliability_faults.py. Fault-free: picked up at 1.1, 70.0,
 # 131.1, 272.5 s, dropped off at 29.2, 101.4, 196.8, 310.0 s (FCFS).
 FOUR = {'name': 'four', 'algorithm': 'FCFS', 'end': {'max_time': 1500},

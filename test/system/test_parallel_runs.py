@@ -18,6 +18,8 @@ from apds_ros2.ecs.world import results_json
 from apds_ros2.system.multiproc import executable, log_times
 from apds_ros2.system.offline import OfflineOptions, run_offline
 
+pytestmark = pytest.mark.system
+
 RUN_TIMEOUT_S = 200.0      # wall s for both runs (Table 1 takes ~25 s alone on an idle core)
 
 

@@ -62,6 +62,7 @@ def assert_exactly_once(figures: dict, packages: int) -> None:
     assert figures['steps_audited'] >= figures['steps'] - 2, 'audited at every step'
 
 
+@pytest.mark.unit
 def test_the_fault_free_run_is_the_offline_one():
     """The crash times below are read off this run."""
     r = run_offline(OfflineOptions(scenario=FOUR))
@@ -69,6 +70,7 @@ def test_the_fault_free_run_is_the_offline_one():
     assert times == pytest.approx([1.1, 29.2, 70.0, 101.4, 131.1, 196.8, 272.5, 310.0])
 
 
+@pytest.mark.system
 def test_each_node_crashed_mid_delivery_comes_back(tmp_path):
     """The DS carrying package 1, the AGV driving package 2, the active and the idle SS while
     package 3 is out, the DS again delivering package 4: all come back, all delivered once."""
@@ -85,6 +87,7 @@ def test_each_node_crashed_mid_delivery_comes_back(tmp_path):
     assert f['history_commands_ignored'] >= 1 and f['commands_reissued'] >= 1
 
 
+@pytest.mark.system
 def test_a_selection_sent_while_the_ds_is_down_is_sent_again(tmp_path):
     """The DS dies right after saying "available": the SS selects package 2 into the void.
     The restarted DS waits at the station; the SS sees it idle with package 2 still queued and
@@ -94,6 +97,7 @@ def test_a_selection_sent_while_the_ds_is_down_is_sent_again(tmp_path):
     assert f['recovered'] == ['ds'] and f['selections_resent'] >= 1
 
 
+@pytest.mark.system
 def test_availability_said_while_the_ss_is_down_is_not_waited_for(tmp_path):
     """The active SS dies just before the DS's "available" reaches it; the restarted SS loads
     a checkpoint in which the AGV is busy. It learns otherwise from the latched /apds/available
@@ -103,6 +107,7 @@ def test_availability_said_while_the_ss_is_down_is_not_waited_for(tmp_path):
     assert f['recovered'] == [c.SS_FCFS_NODE]
 
 
+@pytest.mark.graph
 def test_a_restored_ss_takes_the_agv_as_available_when_the_ds_waits(context):
     """The fallback of the test above, in the node: checkpoint says busy, nothing this SS
     dispatched is queued, the DS says it waits at the station: available, after
@@ -129,6 +134,7 @@ def test_a_restored_ss_takes_the_agv_as_available_when_the_ds_waits(context):
         ss.destroy_node()
 
 
+@pytest.mark.system
 def test_chaos_soak_a_crash_every_40_s_with_switches_and_button_presses(tmp_path):
     """Random packages; agv, the active SS, the idle SS, ds crash in turn every 40 s; the
     scenario switches FCFS/EDF every 25 s and the Set EDF / Set FIFO buttons are pressed
@@ -143,6 +149,7 @@ def test_chaos_soak_a_crash_every_40_s_with_switches_and_button_presses(tmp_path
 
 
 # --- in this process: a member that dies and is not brought back -------------------------------
+@pytest.mark.system
 def test_a_dead_manager_is_dropped_from_the_barrier_and_the_run_goes_on(context, tmp_path):
     """The lifecycle manager crashes (nothing respawns it): the simulator drops it after the
     ack timeout, says so on /ecs/events, and the nodes it brought up deliver everything."""

@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 OFFLINE_PACKAGES = int(os.environ.get('APDS_SOAK_PACKAGES', '80'))
 
 
+@pytest.mark.system
 def test_offline_soak_every_package_delivered_exactly_once():
     f = soak.soak_offline(OFFLINE_PACKAGES, seed=11, mean_gap=60.0, switch_every=45.0)
     assert f['requested'] == f['delivered'] == OFFLINE_PACKAGES
@@ -29,6 +30,7 @@ def test_offline_soak_every_package_delivered_exactly_once():
     assert f['refusals'] == 0
 
 
+@pytest.mark.unit
 def test_the_audit_catches_a_lost_and_a_doubled_package():
     """The audit itself: a package that leaves the queue undelivered, a second delivery."""
     a = soak.Audit()
@@ -63,6 +65,7 @@ def hundred_switches(packages: int = 12, seed: int = 5) -> dict:
             'switches': switches, 'end': {'all_delivered': True, 'max_time': 5000}}
 
 
+@pytest.mark.system
 def test_offline_hundred_switches_lose_nothing():
     scenario = hundred_switches()
     r = run_offline(OfflineOptions(scenario=scenario))
@@ -71,6 +74,7 @@ def test_offline_hundred_switches_lose_nothing():
     assert sum(e['kind'] == w.ALGORITHM for e in r['events']) == 100
 
 
+@pytest.mark.system
 def test_ros_soak_hundred_switches_audited_every_step_equals_offline(context):
     """The real graph, lockstep: 12 random packages, the algorithm switched 100 times, the
     books audited at every step by a lockstep participant; every package delivered exactly

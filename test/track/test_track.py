@@ -78,6 +78,7 @@ def course() -> Track:
 
 
 # --- the committed course track --------------------------------------------------------------
+@pytest.mark.unit
 def test_course_loads(course):
     assert course.name == 'course'
     assert default_track().length == course.length
@@ -90,17 +91,20 @@ def test_course_loads(course):
     assert course.place('pickup') is course.pickup
 
 
+@pytest.mark.unit
 def test_course_length_and_width(course):
     assert 1300.0 <= course.length <= 1700.0
     assert 14.0 <= course.width <= 20.0
 
 
+@pytest.mark.unit
 def test_course_spacing_about_one_foot(course):
     seg = np.diff(course.cum)
     assert seg.min() > 0.5 and seg.max() < 1.5
     assert len(course.points) == pytest.approx(course.length, rel=0.05)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('name', sorted(LABELLED))
 def test_labelled_points_near_centreline(course, name):
     place = course.place(name)
@@ -111,6 +115,7 @@ def test_labelled_points_near_centreline(course, name):
     assert course.point_at(place.s) == pytest.approx((place.stop_x, place.stop_y), abs=1e-6)
 
 
+@pytest.mark.unit
 def test_course_order_and_start(course):
     """s runs counter-clockwise from the pickup: down the left, house 2, house 1, house 3."""
     s = {name: course.place(name).s for name in LABELLED}
@@ -122,6 +127,7 @@ def test_course_order_and_start(course):
     assert 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0   # CCW on screen
 
 
+@pytest.mark.unit
 def test_course_closed_and_smooth(course):
     pts = course.points
     d = np.roll(pts, -1, axis=0) - pts           # includes the closing segment last -> first
@@ -132,6 +138,7 @@ def test_course_closed_and_smooth(course):
     assert abs(turn.sum()) == pytest.approx(360.0, abs=1e-6)   # one loop, no figure eight
 
 
+@pytest.mark.unit
 def test_course_no_self_intersection(course):
     a = course.points
     b = np.roll(a, -1, axis=0)
@@ -149,6 +156,7 @@ def test_course_no_self_intersection(course):
     assert not crosses.any(), f'segments cross: {np.argwhere(crosses)[:5].ravel()}'
 
 
+@pytest.mark.unit
 def test_course_edges_do_not_fold(course):
     """Curvature radius everywhere above half the width, so the edges are simple offsets."""
     pts = course.points
@@ -159,6 +167,7 @@ def test_course_edges_do_not_fold(course):
     assert radius.min() > course.half_width
 
 
+@pytest.mark.unit
 def test_course_displacement_matches_offset(course):
     """e = offset travelling along +s, -offset against it, at random points near the track."""
     rng = np.random.default_rng(7)
@@ -175,6 +184,7 @@ def test_course_displacement_matches_offset(course):
             assert e == pytest.approx(direction * off, abs=0.02)
 
 
+@pytest.mark.unit
 def test_course_hint_agrees_with_global(course):
     """Walking round the track with the previous segment as hint, as the simulator does."""
     hint = None
@@ -189,12 +199,14 @@ def test_course_hint_agrees_with_global(course):
         hint = local.segment
 
 
+@pytest.mark.unit
 def test_course_hint_far_away_falls_back(course):
     far = course.place('house1')
     p = course.project(far.x, far.y, hint=course.project(*LABELLED['pickup']).segment)
     assert s_gap(p.s, far.s, course.length) < 1e-9
 
 
+@pytest.mark.system
 def test_course_track_is_regenerable(tmp_path):
     """scripts/derive_track.py regenerates the committed track file byte for byte."""
     assert SCREENSHOT.exists(), f'{SCREENSHOT} is missing'
@@ -206,12 +218,14 @@ def test_course_track_is_regenerable(tmp_path):
 
 
 # --- synthetic tracks ------------------------------------------------------------------------
+@pytest.mark.unit
 def test_circle_length():
     t = circle_track()
     assert t.length == pytest.approx(N * 2 * R * math.sin(math.pi / N))
     assert t.length == pytest.approx(2 * math.pi * R, rel=1e-6)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('angle_deg', [0, 30, 90, 135, 180, 270, 359.9])
 @pytest.mark.parametrize('radius', [R - 7.0, R, R + 7.0])
 def test_circle_project(angle_deg, radius):
@@ -226,6 +240,7 @@ def test_circle_project(angle_deg, radius):
     assert p.tangent == pytest.approx((math.cos(heading), math.sin(heading)), abs=1e-3)
 
 
+@pytest.mark.unit
 def test_circle_reordered_counter_clockwise():
     fwd, rev = circle_track(), circle_track(reverse=True)
     assert len(rev.points) == N
@@ -236,6 +251,7 @@ def test_circle_reordered_counter_clockwise():
     assert pr.tangent[0] < -0.99                     # CCW on screen: leftwards along the top
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('radius', [R - 6.0, R + 6.0])
 @pytest.mark.parametrize('angle_deg', [10, 100, 200, 300])
 def test_circle_displacement_sign(radius, angle_deg):
@@ -256,6 +272,7 @@ def test_circle_displacement_sign(radius, angle_deg):
     assert t.travel_direction(t.project(x, y).s, against) == CW
 
 
+@pytest.mark.unit
 def test_displacement_sign_on_a_straight():
     """The rectangle's bottom side (y = 100), screen frame, y down."""
     t = rect_track()
@@ -269,6 +286,7 @@ def test_displacement_sign_on_a_straight():
     assert t.displacement(100.0, 100.0, 0.3) == 0.0
 
 
+@pytest.mark.unit
 def test_rectangle_reordered_counter_clockwise():
     t = rect_track()
     assert t.length == pytest.approx(600.0)
@@ -284,6 +302,7 @@ def test_rectangle_reordered_counter_clockwise():
     assert (t.houses[2].stop_x, t.houses[2].stop_y) == pytest.approx((100.0, 100.0))
 
 
+@pytest.mark.unit
 def test_rectangle_project_corner_and_offset():
     t = rect_track()
     p = t.project(-3.0, 50.0)              # outside the left side: right of +s (down)
@@ -293,6 +312,7 @@ def test_rectangle_project_corner_and_offset():
     assert (p.x, p.y) == pytest.approx((0.0, 0.0))
 
 
+@pytest.mark.unit
 def test_circle_distance_along_and_shorter_direction():
     t = circle_track()
     length = t.length
@@ -313,6 +333,7 @@ def test_circle_distance_along_and_shorter_direction():
     assert t.distance_along(10.0 + length, 50.0 - length, CCW) == pytest.approx(40.0)
 
 
+@pytest.mark.unit
 def test_circle_point_and_heading_at():
     t = circle_track()
     angle = math.radians(60)
@@ -324,6 +345,7 @@ def test_circle_point_and_heading_at():
         1.0, abs=1e-6)
 
 
+@pytest.mark.unit
 def test_circle_hint_agrees_with_global():
     t = circle_track()
     rng = np.random.default_rng(3)
@@ -353,6 +375,7 @@ def write(tmp_path: Path, data: object) -> Path:
     return path
 
 
+@pytest.mark.unit
 def test_good_file_loads(tmp_path):
     t = load_track(write(tmp_path, good_data()))
     assert t.name == 'square'
@@ -360,18 +383,21 @@ def test_good_file_loads(tmp_path):
     assert t.distance_along(t.pickup.s, t.houses[1].s, CCW) == pytest.approx(200.0)
 
 
+@pytest.mark.unit
 def test_closed_centreline_is_accepted(tmp_path):
     data = good_data()
     data['centreline'].append([0, 0])
     assert len(load_track(write(tmp_path, data)).points) == 4
 
 
+@pytest.mark.unit
 def test_name_defaults_to_file_stem(tmp_path):
     data = good_data()
     del data['name']
     assert load_track(write(tmp_path, data)).name == 'track'
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('key', ['width', 'centreline', 'pickup', 'houses'])
 def test_missing_key(tmp_path, key):
     data = good_data()
@@ -380,6 +406,7 @@ def test_missing_key(tmp_path, key):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('key', ['x', 'y'])
 def test_missing_pickup_coordinate(tmp_path, key):
     data = good_data()
@@ -388,6 +415,7 @@ def test_missing_pickup_coordinate(tmp_path, key):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 def test_missing_house_coordinate(tmp_path):
     data = good_data()
     del data['houses'][1]['y']
@@ -395,6 +423,7 @@ def test_missing_house_coordinate(tmp_path):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('houses', [[{'x': 1, 'y': 2}], 'none', None])
 def test_houses_not_a_mapping(tmp_path, houses):
     data = good_data()
@@ -403,6 +432,7 @@ def test_houses_not_a_mapping(tmp_path, houses):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 def test_not_a_mapping(tmp_path):
     with pytest.raises(ValueError, match='a track file is a mapping'):
         load_track(write(tmp_path, [[0, 0], [1, 0], [1, 1]]))
@@ -411,6 +441,7 @@ def test_not_a_mapping(tmp_path):
         load_track(tmp_path / 'empty.yaml')
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
 def test_non_finite_centreline(tmp_path, bad):
     data = good_data()
@@ -419,6 +450,7 @@ def test_non_finite_centreline(tmp_path, bad):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('bad', [math.nan, math.inf])
 def test_non_finite_width(tmp_path, bad):
     data = good_data()
@@ -427,6 +459,7 @@ def test_non_finite_width(tmp_path, bad):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('where', ['pickup', 'house'])
 def test_non_finite_place(tmp_path, where):
     data = good_data()
@@ -435,6 +468,7 @@ def test_non_finite_place(tmp_path, where):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 def test_non_finite_heading(tmp_path):
     data = good_data()
     data['pickup']['heading'] = math.inf
@@ -442,6 +476,7 @@ def test_non_finite_heading(tmp_path):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('points', [[], [[0, 0]], [[0, 0], [1, 1]], [[0, 0], [1, 0], [0, 0]]])
 def test_too_few_points(tmp_path, points):
     data = good_data()
@@ -450,6 +485,7 @@ def test_too_few_points(tmp_path, points):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('points', [[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [0, 1, 2, 3]])
 def test_points_not_pairs(tmp_path, points):
     data = good_data()
@@ -458,6 +494,7 @@ def test_points_not_pairs(tmp_path, points):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('width', [0, 0.0, -17.0])
 def test_zero_or_negative_width(tmp_path, width):
     data = good_data()
@@ -466,6 +503,7 @@ def test_zero_or_negative_width(tmp_path, width):
         load_track(write(tmp_path, data))
 
 
+@pytest.mark.unit
 def test_non_numeric_width(tmp_path):
     data = good_data()
     data['width'] = 'wide'
