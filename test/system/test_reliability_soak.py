@@ -4,7 +4,6 @@ times in a run. The long soak is a command of its own: ``./apds soak --packages 
 
 from __future__ import annotations
 
-import os
 import random
 from pathlib import Path
 
@@ -17,8 +16,8 @@ from apds_ros2.tools import soak
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# The bounded form of the long soak; APDS_SOAK_PACKAGES=1000 runs the long one here.
-OFFLINE_PACKAGES = int(os.environ.get('APDS_SOAK_PACKAGES', '80'))
+# The bounded form of the long soak (./apds soak --packages 1000, docs/reliability.md).
+OFFLINE_PACKAGES = 80
 
 
 @pytest.mark.system
