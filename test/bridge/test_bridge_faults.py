@@ -147,13 +147,12 @@ def ds_phase(system: ApdsSystem) -> tuple[Phase, int]:
 KILL_AT = [('carrying', lambda ph, pid, n: ph is Phase.TO_HOUSE and pid),
            ('returning', lambda ph, pid, n: ph is Phase.RETURNING)]
 DELIVERING = ('delivering', lambda ph, pid, n: ph is Phase.DELIVERING)
-SCHEDULES = [pytest.param(KILL_AT, id='2-kills', marks=pytest.mark.timeout(240)),
-             pytest.param([*KILL_AT, DELIVERING] * 2, id='6-kills',
-                          marks=[pytest.mark.slow, pytest.mark.timeout(600)])]
+# Six kills (~1 min at load 6): as quick as the first two alone were, so always all six.
+SCHEDULE = [*KILL_AT, DELIVERING] * 2
 
 
-@pytest.mark.parametrize('schedule', SCHEDULES)
-def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path, schedule):
+@pytest.mark.timeout(600)
+def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path):
     scenario = scenario_file(tmp_path / 'two.yaml', TWO, max_time=900.0)
     port = free_port()
     log = tmp_path / 'sim.log'
@@ -164,7 +163,7 @@ def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path
         with apds_with_bridge(context, sim.url) as (system, bridge, listener):
             wait(lambda: system.manager.active, 30, 'the APDS to come up')
             link = bridge.link
-            for n, (where, when) in enumerate(schedule):
+            for n, (where, when) in enumerate(SCHEDULE):
                 wait(sim.up, 60, f'simulator {n} to serve')
                 wait(lambda n=n: link.state == CONNECTED and link.ids.world == n, 20,
                      f'the bridge in world {n}')
@@ -193,7 +192,7 @@ def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path
     finally:
         sim.stop()
     results = json.loads(sim.results.read_text())
-    kills = len(schedule)
+    kills = len(SCHEDULE)
     print(f'\n{kills} kills survived in {time.monotonic() - started:.0f} s: outages {outages}; '
           f'bridge {stats}; last world: delivered {results["delivered"]}, refusals '
           f'{results["refusals"]}; DS delivered {delivered_by_ds} over all worlds')
