@@ -25,7 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from apds_ros2 import constants as c
-from apds_ros2.node_support import make_executor
+from apds_ros2.node_support import destroy_node, make_executor
 
 
 def second_domain() -> int:
@@ -34,22 +34,27 @@ def second_domain() -> int:
 
 
 class Spinner:
-    """An executor (EventsExecutor by default) spinning ``nodes`` on a background thread."""
+    """An executor (``make_executor``'s kind) spinning nodes on a background thread the way
+    production spins them (``spin_until_future_complete``: rclpy 7.1's EventsExecutor
+    ``spin()`` fires no timers), until ``stop()``, which joins the thread and destroys every
+    node added, lifecycle services too. The simulator endpoint of ``./apds flood`` and the
+    tests (test/kit) spin with it."""
 
     def __init__(self, context: Context, nodes: Iterable[Node] = (),
-                 executor: str = c.EVENTS_EXECUTOR) -> None:
-        self.executor = make_executor(executor, context)
+                 kind: str | None = None) -> None:
+        self.executor = make_executor(kind, context)
         self.nodes: list[Node] = []
-        for node in nodes:
-            self.add(node)
         self._stop = Future()
         self._thread = threading.Thread(target=self._run, name='spinner', daemon=True)
+        self.add(*nodes)
 
-    def add(self, node: Node) -> Node:
-        """Add a node (before ``start()``)."""
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
+    def add(self, *nodes: Node) -> Node | None:
+        """Spin ``nodes`` too (before or after ``start()``); the last one, so that
+        ``node = spinner.add(SomeNode(...))`` reads."""
+        for node in nodes:
+            self.nodes.append(node)
+            self.executor.add_node(node)
+        return nodes[-1] if nodes else None
 
     def _run(self) -> None:
         while not self._stop.done() and self.executor.context.ok():
@@ -60,14 +65,22 @@ class Spinner:
         return self
 
     def stop(self) -> None:
-        """Stop spinning, then destroy every node (in reverse order)."""
+        """Stop spinning and join the thread, then destroy the nodes (last added first)."""
         if not self._stop.done():
             self._stop.set_result(True)
         if self._thread.is_alive():
             self._thread.join(timeout=10)
+            if self._thread.is_alive():
+                raise RuntimeError('the spinner thread did not stop')
         self.executor.shutdown(timeout_sec=1.0)
-        for node in reversed(self.nodes):
-            node.destroy_node()
+        while self.nodes:
+            destroy_node(self.nodes.pop())
+
+    def __enter__(self) -> Spinner:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
 def scenario_file(path: Path, requests: list[dict[str, Any]], *, algorithm: str = c.FCFS,

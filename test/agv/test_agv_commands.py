@@ -4,9 +4,13 @@ before the first reaction is held and judged at it."""
 
 from __future__ import annotations
 
+import pytest
+
 from apds_interfaces.msg import AgvCommand
 from apds_ros2.agv import commands as k
 from apds_ros2.agv.commands import Command, Intake, Verdict
+
+pytestmark = pytest.mark.unit
 
 
 def cmd(seq: int, time: float = 0.0, action: int = AgvCommand.ACTION_START) -> Command:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -21,6 +22,8 @@ from apds_ros2 import constants as c
 from apds_ros2.delivery.node import DeliveryNode
 from apds_ros2.qos import qos_for
 from apds_ros2.track.geometry import default_track
+
+pytestmark = pytest.mark.graph
 
 
 def _wait(predicate, timeout: float = 10.0) -> bool:

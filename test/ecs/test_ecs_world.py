@@ -14,6 +14,8 @@ from apds_ros2.ecs import world as w
 from apds_ros2.ecs.random_requests import RandomRequests
 from apds_ros2.ecs.scenario import ScenarioRunner, parse_scenario
 
+pytestmark = pytest.mark.unit
+
 DT = 0.1
 TRACK = course_like_track()
 

@@ -14,6 +14,8 @@ from apds_ros2.ecs.scenario import ScenarioError, parse_scenario
 from apds_ros2.shim import protocol
 from apds_ros2.tools import cli
 
+pytestmark = pytest.mark.unit
+
 ACCEPTED = [
     ('FCFS', c.FCFS), ('EDF', c.EDF), ('FIFO', c.FCFS), ('fifo', c.FCFS), ('edf', c.EDF),
     ('Fcfs', c.FCFS), ('eDf', c.EDF), (' EDF ', c.EDF), ('\tfcfs\r\n', c.FCFS),

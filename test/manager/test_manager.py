@@ -11,6 +11,7 @@ import threading
 import time
 
 import pytest
+from kit.waits import wait_until
 from lifecycle_msgs.msg import State, TransitionEvent
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -34,16 +35,9 @@ from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.edf_node import EdfSchedulerNode
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
 
+pytestmark = pytest.mark.graph
+
 ORDER = [c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE]
-
-
-def wait_until(predicate, timeout=10.0, what='condition'):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f'timed out waiting for {what}')
 
 
 def lifecycle_id(node) -> int:
@@ -95,6 +89,9 @@ def make_system(context, spinning, algorithm: str | None = c.FCFS, hook=None,
     watcher = Watcher(context)
     if algorithm is not None:
         watcher.algorithm.publish(String(data=algorithm))
+    # A health check answered late on a loaded machine is not a lost node: a node that is
+    # gone fails its check at once (its service vanishes), whatever the timeout.
+    manager_params.setdefault('heartbeat_timeout', 2.0)
     manager = LifecycleManagerNode(context=context, respawn=hook, parameter_overrides=[
         Parameter(k, value=v) for k, v in manager_params.items()])
     spinning.add(*nodes.values(), watcher.node, manager)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -20,6 +21,8 @@ from apds_interfaces.msg import (
 from apds_ros2 import constants as c
 from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
+
+pytestmark = pytest.mark.graph
 
 
 def _wait(predicate, timeout: float = 10.0) -> bool:

@@ -16,6 +16,8 @@ from kit.shim_harness import scenario_file, sim_endpoint
 
 from apds_ros2 import constants as c
 
+pytestmark = pytest.mark.system
+
 CHROMIUM = shutil.which('chromium')
 DRIVER = shutil.which('chromedriver')
 assert CHROMIUM and DRIVER, ('no headless browser: ./apds setup installs it '

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
 from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.ecs.world import World, results_json
@@ -14,6 +16,8 @@ from apds_ros2.scheduler.machine import SchedulerMachine
 from apds_ros2.system.composition import Composition, OfflineOptions
 from apds_ros2.system.offline import run_offline
 from apds_ros2.tools import soak
+
+pytestmark = pytest.mark.system
 
 FOUR = {'name': 'four', 'algorithm': c.EDF, 'end': {'all_delivered': True, 'max_time': 3000},
         'requests': [{'at': 0, 'house': 1, 'delivery_time': 2, 'deadline': 300},

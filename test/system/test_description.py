@@ -23,6 +23,7 @@ from apds_ros2.system.multiproc import ProcessOptions, commands
 LAUNCH_FILE = Path(__file__).resolve().parents[2] / 'launch' / 'apds.launch.py'
 
 
+@pytest.mark.unit
 def test_the_description_names_every_node_once_from_the_constants() -> None:
     assert d.NAMES == (c.SIM_NODE, c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE,
                        c.MANAGER_NODE)
@@ -35,6 +36,7 @@ def test_the_description_names_every_node_once_from_the_constants() -> None:
         d.node('nobody')
 
 
+@pytest.mark.unit
 def test_parameters_follow_the_options() -> None:
     o = ProcessOptions(mode=c.REALTIME, algorithm=c.EDF, agv_overrides={'controller': 'tracker'},
                        manager_overrides={'heartbeat_period': 0.2})
@@ -84,6 +86,7 @@ def launch_nodes(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     return [a for a in description.args[0] if type(a).__name__ == 'Node']
 
 
+@pytest.mark.graph
 def test_all_three_runners_run_the_described_nodes(monkeypatch: pytest.MonkeyPatch) -> None:
     # The launch file.
     nodes = launch_nodes(monkeypatch)
@@ -114,6 +117,7 @@ def test_all_three_runners_run_the_described_nodes(monkeypatch: pytest.MonkeyPat
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.unit
 def test_the_simulator_waits_for_the_described_nodes() -> None:
     """The lockstep members a runner gives the simulator are the description's; the
     simulator's own default (a standalone ``ros2 run apds_ros2 ecs_sim``) and
