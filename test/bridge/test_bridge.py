@@ -9,14 +9,12 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import pytest
 from kit import nodes as kit_nodes
+from kit.apds import apds_with_bridge
 from kit.course_server import CourseServer
 from kit.nodes import Driver
 from kit.ros import Spinner
@@ -25,14 +23,12 @@ from kit.waits import free_port
 from kit.waits import wait_until as wait
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from std_msgs.msg import Float64, String
 
 from apds_interfaces.msg import PackageQueue, PickupRequest
 from apds_ros2 import constants as c
 from apds_ros2.bridge.link import CONNECTED, LOST, WAITING
 from apds_ros2.bridge.node import RosShimBridgeNode
-from apds_ros2.system.bringup import ApdsSystem, RunOptions
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import default_track
 
@@ -75,31 +71,6 @@ def drop_off_tolerance(t_direct: float) -> float:
     return 45.0 + 0.05 * t_direct
 
 
-@contextmanager
-def apds_with_bridge(context: Context, url: str,
-                     algorithm: str = '') -> Iterator[tuple[ApdsSystem, Any]]:
-    # The initial SS as the direct path starts it (RunOptions.algorithm); /algorithm rules.
-    system = ApdsSystem(RunOptions(mode='realtime', with_sim=False, timeout=600.0,
-                                   algorithm=algorithm), context)
-    bridge = RosShimBridgeNode(context=context, url=url, parameter_overrides=TIGHT)
-    system.executor.add_node(bridge)
-    stop = Future()
-
-    def spin() -> None:
-        while not stop.done() and context.ok():
-            system.executor.spin_until_future_complete(stop, timeout_sec=0.2)
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
-    try:
-        yield system, bridge
-    finally:
-        stop.set_result(True)
-        thread.join(timeout=10)
-        system.executor.remove_node(bridge)
-        bridge.destroy_node()
-        system.close()
-
-
 def run_through_bridge(ctx: Context, scenario: str, algorithm: str = '',
                        timeout: float = 120.0) -> tuple[dict, dict, dict]:
     """(bridged results, direct results, bridge stats) of one scenario."""
@@ -107,7 +78,8 @@ def run_through_bridge(ctx: Context, scenario: str, algorithm: str = '',
     # number for number (test_e2e), and the realtime direct path equals it on a quiet machine.
     direct = run_offline(OfflineOptions(scenario=scenario, algorithm=algorithm))
     port = free_port()
-    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}', algorithm) as (system, bridge):
+    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}', TIGHT,
+                          algorithm=algorithm) as (system, bridge):
         wait(lambda: bridge.link.state == WAITING, 20, 'the bridge waiting')  # no simulator yet
         assert not system.manager.active   # nor the APDS: the simulator names the SS to activate
         with sim_endpoint(scenario=scenario, rtf=DELIVERY_RTF, port=port,
@@ -166,7 +138,7 @@ def test_simulator_in_edf_brings_the_apds_up_in_edf(ctx, tmp_path):
     # manager activates the EDF SS before the delivery service first reports the AGV available.
     scenario = scenario_file(tmp_path / 'one.yaml', SMALL[:1], algorithm='EDF', max_time=300.0)
     port = free_port()
-    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}') as (system, _bridge):
+    with apds_with_bridge(ctx, f'http://127.0.0.1:{port}', TIGHT) as (system, _bridge):
         with sim_endpoint(scenario=scenario, rtf=RTF, port=port,
                           domain_id=second_domain()) as ep:
             wait(lambda: system.manager.active, 20, 'the APDS to come up')

@@ -27,30 +27,26 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
+from kit.apds import apds_with_bridge
 from kit.shim_harness import scenario_file, second_domain, sim_endpoint
 from kit.waits import free_port
 from kit.waits import wait_until as wait
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from std_msgs.msg import Float64
 
 from apds_ros2 import constants as c
 from apds_ros2.bridge.link import CONNECTED, LOST
-from apds_ros2.bridge.node import RosShimBridgeNode
 from apds_ros2.delivery.machine import Phase
 from apds_ros2.qos import qos_for
-from apds_ros2.system.bringup import ApdsSystem, RunOptions
+from apds_ros2.system.bringup import ApdsSystem
 
 pytestmark = pytest.mark.system
 
@@ -72,31 +68,6 @@ class TimeListener(Node):
         self.times: list[float] = []
         self.create_subscription(Float64, c.TIME, lambda m: self.times.append(m.data),
                                  qos_for(c.TIME))
-
-
-@contextmanager
-def apds_with_bridge(context: Context, url: str) -> Iterator[tuple[ApdsSystem, Any, Any]]:
-    system = ApdsSystem(RunOptions(mode='realtime', with_sim=False, timeout=600.0), context)
-    bridge = RosShimBridgeNode(context=context, url=url, parameter_overrides=PARAMS)
-    listener = TimeListener(context)
-    for node in (bridge, listener):
-        system.executor.add_node(node)
-    stop = Future()
-
-    def spin() -> None:
-        while not stop.done() and context.ok():
-            system.executor.spin_until_future_complete(stop, timeout_sec=0.2)
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
-    try:
-        yield system, bridge, listener
-    finally:
-        stop.set_result(True)
-        thread.join(timeout=10)
-        for node in (bridge, listener):
-            system.executor.remove_node(node)
-            node.destroy_node()
-        system.close()
 
 
 class SimProcess:
@@ -160,7 +131,8 @@ def test_a_killed_simulator_restarted_on_the_same_port_resumes(context, tmp_path
     sim = SimProcess(port, scenario, tmp_path / 'results-0.json', log)
     outages: list[dict[str, Any]] = []
     try:
-        with apds_with_bridge(context, sim.url) as (system, bridge, listener):
+        listener = TimeListener(context)
+        with apds_with_bridge(context, sim.url, PARAMS, extra=[listener]) as (system, bridge):
             wait(lambda: system.manager.active, 30, 'the APDS to come up')
             link = bridge.link
             for n, (where, when) in enumerate(SCHEDULE):
@@ -224,7 +196,9 @@ def test_the_endpoint_closed_mid_delivery_and_reopened_loses_nothing(context, tm
     one = [{'at': 2, 'delivery_time': 8, 'house': 3, 'deadline': 400}]
     scenario = scenario_file(tmp_path / 'one.yaml', one, max_time=600.0)
     port = free_port()
-    with apds_with_bridge(context, f'http://127.0.0.1:{port}') as (system, bridge, listener):
+    listener = TimeListener(context)
+    with apds_with_bridge(context, f'http://127.0.0.1:{port}', PARAMS,
+                          extra=[listener]) as (system, bridge):
         with sim_endpoint(scenario=scenario, rtf=RTF, port=port,
                           domain_id=second_domain()) as ep:
             wait(lambda: system.manager.active, 30, 'the APDS to come up')

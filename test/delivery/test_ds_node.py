@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from kit.waits import holds_within
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -26,15 +27,6 @@ from apds_ros2.track.geometry import default_track
 pytestmark = pytest.mark.graph
 
 
-def _wait(predicate, timeout: float = 10.0) -> bool:
-    give_up = time.monotonic() + timeout
-    while time.monotonic() < give_up:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
-
-
 def test_the_ds_node_takes_a_selection_once_and_reissues_a_stalled_leg(context, spinning):
     track = default_track()
     house = track.houses[1]
@@ -50,7 +42,7 @@ def test_the_ds_node_takes_a_selection_once_and_reissues_a_stalled_leg(context, 
     spinning.add(ds, peer)
     ds.trigger_configure()
     ds.trigger_activate()
-    assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+    assert holds_within(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
                  and all(peer.count_publishers(topic) > 0 for topic in heard))
     for topic, value in ((c.X_POSITION, track.pickup.x), (c.Y_POSITION, track.pickup.y),
                          (c.ANGLE_POSITION, 0.0)):
@@ -62,7 +54,7 @@ def test_the_ds_node_takes_a_selection_once_and_reissues_a_stalled_leg(context, 
         while clock['t'] < end - 1e-9:
             clock['t'] = round(clock['t'] + 0.1, 6)
             pubs[c.TIME].publish(Float64(data=clock['t']))
-            if _wait(predicate, timeout=0.05):
+            if holds_within(predicate, timeout=0.05):
                 return True
         return predicate()
 

@@ -22,6 +22,19 @@ def wait_until(predicate: Callable[[], Any], timeout: float = 10.0, what: str = 
         time.sleep(interval)
 
 
+def holds_within(predicate: Callable[[], Any], timeout: float = 10.0,
+                 interval: float = 0.02) -> bool:
+    """Whether ``predicate()`` comes true within ``timeout`` seconds (no failure: for a test
+    that polls while it drives time on)."""
+    end = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(interval)
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 nothing listens on now (the OS's pick)."""
     with socket.socket() as s:

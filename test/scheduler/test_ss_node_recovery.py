@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from kit.waits import holds_within
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -23,15 +24,6 @@ from apds_ros2.qos import qos_for
 from apds_ros2.scheduler.fcfs_node import FcfsSchedulerNode
 
 pytestmark = pytest.mark.graph
-
-
-def _wait(predicate, timeout: float = 10.0) -> bool:
-    give_up = time.monotonic() + timeout
-    while time.monotonic() < give_up:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def _package(pid: int) -> PackageRequest:
@@ -50,7 +42,7 @@ def test_the_ss_node_sends_a_lost_selection_again_and_trusts_the_ds_status(conte
     spinning.add(ss, peer)
     ss.trigger_configure()
     ss.trigger_activate()
-    assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+    assert holds_within(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
                  and peer.count_publishers(c.SELECTED) > 0)
     clock = {'t': 0.0, 'queue': PackageQueue(packages=[_package(1)])}
 
@@ -62,7 +54,7 @@ def test_the_ss_node_sends_a_lost_selection_again_and_trusts_the_ds_status(conte
             pubs[c.REQUEST].publish(clock['queue'])
             time.sleep(0.03)
             pubs[c.TIME].publish(Float64(data=clock['t']))
-            if _wait(predicate, timeout=0.05):
+            if holds_within(predicate, timeout=0.05):
                 return True
         return predicate()
 

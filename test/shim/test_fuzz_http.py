@@ -35,6 +35,7 @@ from kit.shim_harness import (
     scenario_file,
     sim_endpoint,
 )
+from kit.waits import wait_until
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
@@ -102,7 +103,7 @@ def ep(tmp_path_factory) -> Iterator[Any]:
     # waits on it: every request is half-closed after it is sent).
     with sim_endpoint(scenario=scenario, rtf=10.0, sim_params={'stop_at_end': False},
                       shim_params={'read_timeout': 2.0}) as e:
-        _until(lambda: get(e, '/time')['Float64'] > 0.2)
+        wait_until(lambda: get(e, '/time')['Float64'] > 0.2)
         yield e
 
 
@@ -113,18 +114,8 @@ def steady(ep, request) -> Iterator[None]:
     CURRENT[0] = request.node.name
     yield
     CURRENT[0] = ''
-    _until(lambda: get(ep, '/time')['Float64'] > t0)
+    wait_until(lambda: get(ep, '/time')['Float64'] > t0)
     LEDGER.audit(ep)
-
-
-def _until(predicate: Any, timeout: float = 10.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError('timed out')
 
 
 # --- raw HTTP ------------------------------------------------------------------------------
@@ -393,7 +384,7 @@ def test_numbers_and_strings_posted(ep, steady, data, path, name, value):
 def test_velocities_back_to_zero(ep):
     for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
         assert answer(ep, request('POST', f'{topic}?Float64=0'))[0] == 200
-    _until(lambda: ep.sim.world.vx == ep.sim.world.vy == ep.sim.world.omega == 0.0)
+    wait_until(lambda: ep.sim.world.vx == ep.sim.world.vy == ep.sim.world.omega == 0.0)
 
 
 # --- 4. /addRequest ----------------------------------------------------------------------------
@@ -600,7 +591,7 @@ def test_zz_nothing_lost_nothing_altered_and_the_clock_runs(ep):
     queue = LEDGER.audit(ep)
     assert len(queue) == len(LEDGER.accepted)
     t0 = get(ep, '/time')['Float64']
-    _until(lambda: get(ep, '/time')['Float64'] > t0 + 0.5)
+    wait_until(lambda: get(ep, '/time')['Float64'] > t0 + 0.5)
     stats = ep.shim.stats()
     assert stats['requests'] > 5000 and stats['errors'] > 0
     seen = {status for _, status in ANSWERED}
@@ -765,4 +756,4 @@ def test_connections_beyond_the_bound_get_503_and_then_recover(lone_shim):
     finally:
         for s in idle:
             s.close()
-    _until(lambda: lone_answer(node, request('GET', '/time'))[0] == 200, 5.0)
+    wait_until(lambda: lone_answer(node, request('GET', '/time'))[0] == 200, 5.0)

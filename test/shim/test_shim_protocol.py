@@ -8,7 +8,6 @@ import http.client
 import json
 import math
 import socket
-import time
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -17,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from kit.shim_harness import sim_endpoint
+from kit.waits import wait_until
 
 from apds_ros2 import constants as c
 from apds_ros2.shim import protocol as p
@@ -170,18 +170,8 @@ def test_any_posted_text_is_accepted_or_refused_never_crashes(topic, name, value
 @pytest.fixture(scope='module')
 def ep():
     with sim_endpoint(rtf=10.0, sim_params={'stop_at_end': False}) as e:
-        _wait(lambda: _get(e.url, '/time')['Float64'] > 0.2)
+        wait_until(lambda: _get(e.url, '/time')['Float64'] > 0.2)
         yield e
-
-
-def _wait(predicate, timeout: float = 10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError('timed out')
 
 
 def _req(url: str, path: str, method: str = 'GET', body: bytes | None = None
@@ -221,7 +211,7 @@ def test_every_alias_of_every_readable_topic(ep):
     assert _get(ep.url, '/AVGanglePosition')['Float64'] == pytest.approx(
         _get(ep.url, '/AGVanglePosition')['std_msgs/Float64'], abs=0.5)
     t0 = _get(ep.url, '/time')['std_msgs/Float64']
-    _wait(lambda: _get(ep.url, '/time')['Float64'] > t0)
+    wait_until(lambda: _get(ep.url, '/time')['Float64'] > t0)
 
 
 @pytest.mark.graph
@@ -230,7 +220,7 @@ def test_add_request_json_then_queue_with_course_keys(ep):
                'deadline': 500}
     status, body = _post(ep.url, '/addRequest', 'Dictionary', json.dumps(package))
     assert status == 200 and body['Dictionary'] == package
-    queue = _wait(lambda: _get(ep.url, '/request')['nav_msgs/Delivery'])
+    queue = wait_until(lambda: _get(ep.url, '/request')['nav_msgs/Delivery'])
     entry = queue[-1]
     assert set(entry) == set(p.COURSE_KEYS)
     assert {k: entry[k] for k in package} == package and entry['id'] >= 1
@@ -245,21 +235,21 @@ def test_velocities_raw_json_and_namespaced_reach_the_simulator(ep):
         200, {'Float64': 1.5, 'topic': c.X_VELOCITY})
     assert _post(ep.url, '/1/AGVyVelocity', 'std_msgs/Float64', json.dumps(-2.0))[0] == 200
     assert _post(ep.url, '/AGVangularVelocity', 'Int64', '0')[0] == 200
-    _wait(lambda: world.vx == 1.5 and world.vy == -2.0)
+    wait_until(lambda: world.vx == 1.5 and world.vy == -2.0)
     assert _get(ep.url, '/1/AGVxVelocity')['Float64'] == 1.5
     for topic in (c.X_VELOCITY, c.Y_VELOCITY):
         _post(ep.url, topic, 'Float64', '0')
-    _wait(lambda: world.vx == 0.0 and world.vy == 0.0)
+    wait_until(lambda: world.vx == 0.0 and world.vy == 0.0)
 
 
 @pytest.mark.graph
 def test_algorithm_switch_both_spellings(ep):
     assert _post(ep.url, '/algorithm', 'String', 'EDF') == (200, {'String': 'EDF',
                                                                   'topic': c.ALGORITHM})
-    _wait(lambda: _get(ep.url, '/algorithm') == {'String': 'EDF', 'std_msgs/String': 'EDF'})
+    wait_until(lambda: _get(ep.url, '/algorithm') == {'String': 'EDF', 'std_msgs/String': 'EDF'})
     assert ep.sim.world.algorithm == c.EDF
     assert _post(ep.url, '/algorithm', 'std_msgs/String', json.dumps('FIFO'))[0] == 200
-    _wait(lambda: _get(ep.url, '/algorithm')['String'] == c.FCFS)
+    wait_until(lambda: _get(ep.url, '/algorithm')['String'] == c.FCFS)
     status, body = _post(ep.url, '/algorithm', 'String', 'LIFO')
     assert status == 400 and 'unknown algorithm' in body['error']
 
@@ -268,7 +258,7 @@ def test_algorithm_switch_both_spellings(ep):
 def test_pickup_refused_by_the_simulator_is_still_a_valid_publish(ep):
     status, body = _post(ep.url, '/pickup', 'Dictionary', json.dumps({'id': 999}))
     assert status == 200 and body['Dictionary'] == {'id': 999}
-    _wait(lambda: any(e['kind'] == 'refused' and e['id'] == 999
+    wait_until(lambda: any(e['kind'] == 'refused' and e['id'] == 999
                       for e in _get(ep.url, '/ui/state')['events']))
 
 
@@ -360,17 +350,17 @@ def test_page_files_and_track_are_served(ep):
 def test_reset_button_empties_the_queue_and_brings_the_agv_home(ep):
     world = ep.sim.world
     _post(ep.url, '/AGVyVelocity', 'Float64', '20')
-    _wait(lambda: world.y > world.track.pickup.y + 10)
+    wait_until(lambda: world.y > world.track.pickup.y + 10)
     status, body, _ = _req(ep.url, '/ui/add', 'POST')
     assert status == 200 and body['ok']
-    _wait(lambda: _get(ep.url, '/request')['List'])
+    wait_until(lambda: _get(ep.url, '/request')['List'])
     t0 = world.time
     status, body, _ = _req(ep.url, '/ui/reset', 'POST')
     assert status == 200 and body['ok'], body
-    _wait(lambda: _get(ep.url, '/request')['List'] == [])
+    wait_until(lambda: _get(ep.url, '/request')['List'] == [])
     assert (world.x, world.y) == (world.track.pickup.x, world.track.pickup.y)
     assert world.vx == world.vy == world.omega == 0.0 and world.carried is None
-    _wait(lambda: world.time > t0 + 0.5)         # the clock runs on
+    wait_until(lambda: world.time > t0 + 0.5)         # the clock runs on
     assert (world.x, world.y) == (world.track.pickup.x, world.track.pickup.y)
 
 

@@ -26,6 +26,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from kit.synthetic import HOUSES, PICKUP, write_course_like_track
+from kit.waits import wait_until as kit_wait
 from lifecycle_msgs.msg import State
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -407,13 +408,8 @@ class Oracle:
 
 
 def wait_until(predicate: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.001)
-    raise AssertionError(f'timed out waiting for {what}')
+    """The kit's wait, with this module's generous timeout and a fine poll."""
+    return kit_wait(predicate, timeout, what, interval=0.001)
 
 
 def call(node: Node, srv_type: Any, name: str, request: Any) -> Any:
