@@ -21,7 +21,7 @@ published as a ManagedNodeEvent on /apds/lifecycle/events, and logged.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 
 from lifecycle_msgs.msg import State
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -332,22 +332,44 @@ class LifecycleManager(TransitionCaller, Node):
         return None
 
     # --- services ---------------------------------------------------------------------------
-    async def _manage(self, request: ManageNodes.Request,
-                      response: ManageNodes.Response) -> ManageNodes.Response:
+    def _manage(self, request: ManageNodes.Request,
+                response: ManageNodes.Response) -> ManageNodes.Response:
+        """Start the command and answer at once: rclpy 7.1's EventsExecutor (the one the nodes
+        spin on) cannot answer a service from a coroutine, and a command awaits transitions.
+        The answer says whether the command was accepted; its end shows in ``~/is_active``,
+        the managed nodes' transition events and the log."""
         actions = {
-            ManageNodes.Request.STARTUP: self.startup,
-            ManageNodes.Request.PAUSE: self.pause,
-            ManageNodes.Request.RESUME: self.resume,
-            ManageNodes.Request.RESET: lambda: self.teardown(shutdown=False),
-            ManageNodes.Request.SHUTDOWN: lambda: self.teardown(shutdown=True),
+            ManageNodes.Request.STARTUP: ('STARTUP', self.startup),
+            ManageNodes.Request.PAUSE: ('PAUSE', self.pause),
+            ManageNodes.Request.RESUME: ('RESUME', self.resume),
+            ManageNodes.Request.RESET: ('RESET', lambda: self.teardown(shutdown=False)),
+            ManageNodes.Request.SHUTDOWN: ('SHUTDOWN', lambda: self.teardown(shutdown=True)),
         }
-        action = actions.get(request.command)
-        if action is None:
+        named = actions.get(request.command)
+        if named is None:
             response.success, response.message = False, f'unknown command {request.command}'
             return response
-        response.success = bool(await action())
-        response.message = 'done' if response.success else 'failed: see the manager log'
+        if self.busy:
+            response.success, response.message = False, 'refused: a command is under way'
+            return response
+        name, action = named
+        self.executor.create_task(self._command(name, action))
+        response.success, response.message = True, f'{name} started'
         return response
+
+    async def _command(self, name: str, action: Callable[[], Awaitable[bool]]) -> None:
+        # STARTUP holds ``busy`` itself (it refuses to run beside a switch or another start).
+        hold = name != 'STARTUP'
+        if hold:
+            self.busy = True
+        try:
+            ok = bool(await action())
+        finally:
+            if hold:
+                self.busy = False
+        log = self.get_logger()
+        (log.info if ok else log.error)(f'manage_nodes {name}: '
+                                        + ('done' if ok else 'failed (see above)'))
 
     def _is_active(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         lost = self.lost_nodes()

@@ -19,7 +19,6 @@ import functools
 import itertools
 import json
 import math
-import os
 import urllib.parse
 from collections.abc import Iterator
 from typing import Any
@@ -30,6 +29,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from kit import nodes as kit_nodes
 from kit.course_server import CourseServer
+from kit.fuzz import examples
 from kit.ros import Spinner
 from kit.waits import wait_until
 from rclpy.context import Context
@@ -48,14 +48,6 @@ from apds_ros2.track.geometry import default_track
 pytestmark = pytest.mark.fuzz
 
 FAST = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
-SCALE = float(os.environ.get('APDS_FUZZ_SCALE', '1'))   # e.g. 0.05 for a quick look
-
-
-def examples(n: int) -> int:
-    """Cases per entry: ``n``, scaled by APDS_FUZZ_SCALE."""
-    return max(1, round(n * SCALE))
-
-
 TRACK = default_track()
 HOUSES = {n: (h.x, h.y) for n, h in TRACK.houses.items()}
 FLOAT_TOPICS = (c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT)

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from kit.fuzz import examples
 
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
@@ -47,7 +48,7 @@ def finite_world(world: w.World) -> None:
 
 
 # --- /addRequest, /ecs/submit_request --------------------------------------------------------
-@settings(FAST, max_examples=3000)
+@settings(FAST, max_examples=examples(3000))
 @given(house=houses, delivery_time=numbers, deadline=numbers, location=locations(),
        topic=st.sampled_from([c.ADD_REQUEST, c.SUBMIT_REQUEST]))
 def test_add_rule_refuses_with_a_reason_or_records_exactly(house, delivery_time, deadline,
@@ -101,7 +102,7 @@ def test_queue_is_bounded(monkeypatch):
 velocity = numbers | st.floats(-2e5, 2e5) | st.none()
 
 
-@settings(FAST, max_examples=1500)
+@settings(FAST, max_examples=examples(1500))
 @given(commands=st.lists(st.tuples(velocity, velocity, velocity), min_size=1, max_size=10),
        topic=st.sampled_from([c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY]))
 def test_velocities_refused_or_applied_and_the_world_stays_finite(commands, topic):
@@ -201,7 +202,7 @@ class ParcelBooks(RuleBasedStateMachine):
         finite_world(world)
 
 
-ParcelBooks.TestCase.settings = settings(max_examples=250, stateful_step_count=40, deadline=None,
-                                         suppress_health_check=list(HealthCheck),
-                                         derandomize=True)
+ParcelBooks.TestCase.settings = settings(max_examples=examples(250), stateful_step_count=40,
+                                         deadline=None, derandomize=True,
+                                         suppress_health_check=list(HealthCheck))
 test_pickup_and_delivered_with_any_ids_keep_the_books = ParcelBooks.TestCase

@@ -196,10 +196,10 @@ def test_reset_and_shutdown_tear_down_in_reverse_order(context, spinning):
     manage = c.under(c.MANAGER_NODE, c.MANAGE_NODES)
     reply = call(spinning, watcher.node, ManageNodes, manage,
                  ManageNodes.Request(command=ManageNodes.Request.RESET))
-    assert reply.success, reply.message
-    assert not manager.active
+    assert reply.success, reply.message          # accepted: the command runs on
     wait_until(lambda: len(watcher.order_of(State.TRANSITION_STATE_CLEANINGUP)) == 4,
                what='four cleanups seen')
+    wait_until(lambda: not manager.active and not manager.busy, what='RESET done')
     # ss_edf was never active (FCFS in force): it is only cleaned up.
     assert watcher.order_of(State.TRANSITION_STATE_DEACTIVATING) == [
         c.DS_NODE, c.SS_FCFS_NODE, c.AGV_NODE]
@@ -315,3 +315,23 @@ def test_a_node_restarted_before_it_is_missed_is_brought_up_again(context, spinn
     wait_until(lambda: watcher.kinds(c.SS_EDF_NODE)[-1:] == [ManagedNodeEvent.KIND_RESPAWNED],
                what='RESPAWNED told')
     assert watcher.health[-1].detail.startswith('configured')
+
+
+def test_manage_nodes_answers_at_once_and_one_command_at_a_time(context, spinning):
+    """The answer says whether the command was accepted (it runs on after the answer: the
+    EventsExecutor cannot answer a service from a coroutine); none is taken while another
+    command, a bring-up or a switch is under way."""
+    _nodes, manager, watcher = make_system(context, spinning, heartbeat_period=0.0)
+    wait_until(lambda: manager.active and not manager.busy, what='manager active')
+    manage = c.under(c.MANAGER_NODE, c.MANAGE_NODES)
+    manager.busy = True                       # as during a switch
+    reply = call(spinning, watcher.node, ManageNodes, manage,
+                 ManageNodes.Request(command=ManageNodes.Request.PAUSE))
+    assert not reply.success and 'under way' in reply.message
+    manager.busy = False
+    reply = call(spinning, watcher.node, ManageNodes, manage,
+                 ManageNodes.Request(command=ManageNodes.Request.PAUSE))
+    assert reply.success and reply.message == 'PAUSE started'
+    wait_until(lambda: not manager.active and not manager.busy, what='PAUSE done')
+    reply = call(spinning, watcher.node, ManageNodes, manage, ManageNodes.Request(command=99))
+    assert not reply.success and 'unknown command' in reply.message

@@ -12,6 +12,7 @@ from dataclasses import replace
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit.fuzz import examples
 
 from apds_ros2 import constants as c
 from apds_ros2.package import Package
@@ -26,7 +27,7 @@ from apds_ros2.scheduler.policies import (
 
 pytestmark = pytest.mark.unit
 
-FAST = settings(max_examples=150, deadline=None, database=None)
+FAST = settings(max_examples=examples(150), deadline=None, database=None)
 
 
 def pkg(pid: int, deadline: float = 100.0, house: int = 1, delivery_time: float = 1.0,

@@ -26,6 +26,7 @@ import pytest
 import rclpy
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from kit.fuzz import examples
 from kit.shim_harness import (
     FLOOD_AFTER,
     FLOOD_PACKAGES,
@@ -304,7 +305,7 @@ def raw_requests(draw: Any) -> tuple[bytes, bool]:
 MAX_HEADERS_SENT = lim.MAX_HEADERS + 5
 
 
-@settings(FUZZ, max_examples=2000)
+@settings(FUZZ, max_examples=examples(2000))
 @given(case=raw_requests())
 def test_anything_on_the_wire_is_answered_well_formed(ep, steady, case):
     data, may_be_silent = case
@@ -318,7 +319,7 @@ SEGMENTS = st.sampled_from([t.lstrip('/') for t in T] + ['1', '2', 'ui', 'state'
                                                        'time%20', 'Time', '%2e%2e'])
 
 
-@settings(FUZZ, max_examples=1500)
+@settings(FUZZ, max_examples=examples(1500))
 @given(segments=st.lists(SEGMENTS | ODD.map(quote), min_size=1, max_size=4),
        query=st.none() | ODD.map(quote) | TOKEN,
        method=st.sampled_from(['GET', 'GET', 'HEAD']))
@@ -342,7 +343,7 @@ NAMES = st.sampled_from(sorted(p.NUMBER_NAMES | {'String', 'std_msgs/String', 'D
                                                  'nav_msgs/Delivery', 'Bool', '', 'float64'}))
 
 
-@settings(FUZZ, max_examples=2000)
+@settings(FUZZ, max_examples=examples(2000))
 @given(data=st.data(), path=st.sampled_from(POST_PATHS), name=NAMES | ODD,
        value=values() | st.sampled_from(['EDF', 'FCFS', 'FIFO', ' edf ', '"EDF"', 'LIFO',
                                          '\ufb01fo', '0', '1.5', '-1e5', '100001']))
@@ -470,7 +471,7 @@ def expected_add(d: dict[str, Any] | None) -> dict[str, Any] | None:
         'deadline': nums['deadline'], 'location_x': lx, 'location_y': ly}
 
 
-@settings(FUZZ, max_examples=2500)
+@settings(FUZZ, max_examples=examples(2500))
 @given(case=add_requests(), name=st.sampled_from(['Dictionary', 'std_msgs/Dictionary',
                                                   'nav_msgs/Delivery', 'String']),
        data=st.data())
@@ -530,7 +531,7 @@ def reports(draw: Any) -> str:
     return text
 
 
-@settings(FUZZ, max_examples=1500)
+@settings(FUZZ, max_examples=examples(1500))
 @given(path=st.sampled_from([c.PICKUP, c.DELIVERED, '/1/pickup', '/1/delivered']),
        name=st.sampled_from(sorted(p.accepted_names(T[c.PICKUP]))) | ODD, text=reports(),
        data=st.data())
@@ -563,7 +564,7 @@ def _maybe_live(name: str, text: str) -> bool:
 
 
 # --- 6. the page's routes -------------------------------------------------------------------
-@settings(FUZZ, max_examples=400)
+@settings(FUZZ, max_examples=examples(400))
 @given(method=st.sampled_from(['GET', 'POST', 'HEAD', 'PUT']),
        rest=st.sampled_from(['', 'state', 'track', 'app.js', 'style.css', 'edf', 'fifo',
                              'index.html', '..%2F..%2Fetc%2Fpasswd', 'state/']) | ODD.map(quote))
@@ -593,7 +594,7 @@ def test_zz_nothing_lost_nothing_altered_and_the_clock_runs(ep):
     t0 = get(ep, '/time')['Float64']
     wait_until(lambda: get(ep, '/time')['Float64'] > t0 + 0.5)
     stats = ep.shim.stats()
-    assert stats['requests'] > 5000 and stats['errors'] > 0
+    assert stats['requests'] > examples(5000) and stats['errors'] > 0
     seen = {status for _, status in ANSWERED}
     assert {200, 400, 404, 405, 411, 413, 414, 431} <= seen, seen    # every refusal reached
     print(f'\naccepted packages {len(LEDGER.accepted)}, endpoint {stats}')

@@ -15,6 +15,7 @@ import urllib.request
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit.fuzz import examples
 from kit.shim_harness import sim_endpoint
 from kit.waits import wait_until
 
@@ -154,7 +155,7 @@ def test_queue_round_trip_and_reply_aliases():
 
 
 @pytest.mark.fuzz
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(topic=st.sampled_from(sorted(t for t in T if T[t].writable)),
        name=st.sampled_from(['Float64', 'std_msgs/Float64', 'Dictionary', 'String',
                              'nav_msgs/Delivery', 'Int64', 'Bogus', '']),

@@ -14,6 +14,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from kit.fuzz import examples
 
 from apds_interfaces.msg import DeliveryStatus, PackageRequest
 from apds_ros2 import constants as c
@@ -80,7 +81,7 @@ def dump(data) -> str:
 
 
 # --- scenario files, as the simulator reads them at start ------------------------------------
-@settings(FAST, max_examples=1200)
+@settings(FAST, max_examples=examples(1200))
 @given(content=scenario.map(dump) | raw_text)
 def test_a_scenario_file_runs_or_is_refused_naming_file_and_field(tmp_path_factory, content):
     path = tmp_path_factory.getbasetemp() / 'fuzz_scenario.yaml'
@@ -165,7 +166,7 @@ def typed(default) -> st.SearchStrategy:
                                        '/nonexistent/x.yaml', '/proc/1/x', 'x' * 5000])
 
 
-@settings(FAST, max_examples=3000)
+@settings(FAST, max_examples=examples(3000))
 @given(values=st.fixed_dictionaries({name: st.just(default) | typed(default)
                                      for name, default, _ in PARAMETERS}))
 def test_parameters_are_accepted_or_refused_naming_the_parameter(values):
@@ -203,7 +204,7 @@ def test_parameter_defects_found_by_fuzzing():
 
 
 # --- /algorithm ----------------------------------------------------------------------------
-@settings(FAST, max_examples=10000)
+@settings(FAST, max_examples=examples(10000))
 @given(text=odd_text | st.text(alphabet=string.ascii_letters + ' \t\r\n', max_size=8)
        | st.sampled_from(['FCFS', 'EDF', 'edf', ' fcfs\n', 'FIFO', 'fifo', 'Edf', 'EDFX']))
 def test_algorithm_values_are_exactly_fcfs_edf_or_fifo(text):
@@ -224,7 +225,7 @@ def package_msgs(max_id: int = 8) -> st.SearchStrategy:
                      delivery_time=f, deadline=f, arrival_time=f)
 
 
-@settings(FAST, max_examples=2000)
+@settings(FAST, max_examples=examples(2000))
 @given(phase=st.sampled_from(['at_station', 'to_house', 'delivering', 'returning', '', 'x']),
        package=package_msgs(), waiting=package_msgs(), reported_at=st.floats(),
        numbers=st.tuples(*[st.integers(0, 2 ** 32 - 1)] * 4), announced=st.booleans())
@@ -247,7 +248,7 @@ def test_a_ds_checkpoint_is_loaded_exactly_or_refused(phase, package, waiting, r
 
 
 @pytest.mark.graph
-@settings(FAST, max_examples=2000)
+@settings(FAST, max_examples=examples(2000))
 @given(pending=st.lists(package_msgs(), max_size=6),
        dispatched=st.lists(st.integers(1, 8), max_size=6), available=st.booleans())
 def test_an_ss_snapshot_is_loaded_or_refused(pending, dispatched, available):
@@ -275,7 +276,7 @@ def test_an_ss_snapshot_is_loaded_or_refused(pending, dispatched, available):
     assert m.dispatched == set(dispatched) and m.agv_available == available
 
 
-@settings(FAST, max_examples=2000)
+@settings(FAST, max_examples=examples(2000))
 @given(steps=st.lists(st.tuples(st.none() | st.lists(package_msgs(12), max_size=6),
                                 st.none() | st.booleans()), min_size=1, max_size=25),
        algorithm=st.sampled_from(['FCFS', 'EDF']))

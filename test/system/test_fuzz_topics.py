@@ -25,6 +25,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+from kit.fuzz import examples
 from kit.synthetic import HOUSES, PICKUP, write_course_like_track
 from kit.waits import wait_until as kit_wait
 from lifecycle_msgs.msg import State
@@ -439,7 +440,7 @@ def test_course_topics_into_the_simulator(context, spinning, tmp_path):
     oracle = Oracle(track)
     sent = {'batches': 0}
 
-    @settings(LIVE, max_examples=80)
+    @settings(LIVE, max_examples=examples(80))
     @given(steps=plan)
     def batch(steps: list[list]) -> None:
         sent['batches'] += 1
@@ -463,7 +464,7 @@ def test_course_topics_into_the_simulator(context, spinning, tmp_path):
         f'{t} {f["accepted"]} accepted / {f["refused"]} refused' for t, f in figures.items()))
     for topic in (c.ADD_REQUEST, c.PICKUP, c.DELIVERED):
         assert figures[topic]['accepted'] > 0 and figures[topic]['refused'] > 0, topic
-        assert sum(figures[topic].values()) >= 1000, topic
+        assert sum(figures[topic].values()) >= examples(1000), topic
 
 
 # --- more than any reader depth ------------------------------------------------------------
@@ -597,7 +598,7 @@ def test_algorithm_topic_into_the_manager(context, spinning):
         c.APDS_EVENTS) >= 1, 'the manager to subscribe')
     figures = {'refused': 0, 'switched': 0, 'unchanged': 0}
 
-    @settings(LIVE, max_examples=100)
+    @settings(LIVE, max_examples=examples(100))
     @given(texts=st.lists(algorithm_text, min_size=20, max_size=40))
     def batch(texts: list[str]) -> None:
         for text in texts:
@@ -630,4 +631,4 @@ def test_algorithm_topic_into_the_manager(context, spinning):
     assert len(refusals) == figures['refused'] == manager.refused_algorithms
     print(f'\n[fuzz /algorithm] {sum(figures.values())} values: {figures["refused"]} refused, '
           f'{figures["switched"]} switched, {figures["unchanged"]} accepted unchanged')
-    assert sum(figures.values()) >= 2000 and figures['switched'] > 0
+    assert sum(figures.values()) >= examples(2000) and figures['switched'] > 0

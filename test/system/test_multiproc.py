@@ -120,7 +120,8 @@ def test_respawn_command_lines(scenario: str) -> None:
     killing = dict(commands(ProcessOptions(respawn=True, kills=[(5.0, c.DS_NODE)]), '/r.json'))
     assert ('lockstep_participants:=[agv, ss_fcfs, ss_edf, ds, apds_lifecycle_manager, '
             f'{SUPERVISOR}]') in killing[c.SIM_NODE]
-    assert not any('lockstep_participants' in a for a in first[c.SIM_NODE])
+    members = ', '.join(d.LOCKSTEP_MEMBERS)        # without kills: the described members
+    assert f'lockstep_participants:=[{members}]' in first[c.SIM_NODE]
 
 
 def event(kind: int, node: str, stamp: float) -> ManagedNodeEvent:
