@@ -1,37 +1,43 @@
-"""How promptly the AGV answers its sensors in real time: the whole system in one process (as
-``./apds run --mode realtime``) at 2x real time on Table 1 (FCFS, to the end; --sim-seconds
-to stop earlier), measured three ways.
+"""The control loop's latency in real time: from the simulator publishing a /displacement
+sample to the AGV's velocity command leaving its publisher, at 2x real time on Table 1 (FCFS,
+to its end; --sim-seconds to stop earlier), with all nodes in one process (as ``./apds run
+--mode realtime``) and with one process per node (apds_ros2/system/multiproc.py).
 
-1. Reaction latency, every control period. t_pub(k): the wall time (perf_counter) just before
-   the simulator publishes /displacement for step k; t_done(k): just after the AGV node's
-   reaction to step k's /time returns (its machine has reacted and every velocity component
-   that changed has been handed to DDS; in real time the AGV reacts on /time, with the
-   latest sensor values it holds). Latency = t_done(k) - t_pub(k): the rest of the
-   simulator's step, DDS delivery of the samples and /time, the executor's dispatch, and the
-   AGV's own work. Measured by wrapping the simulator's /displacement publisher and the AGV's
-   reaction (no extra messages).
-2. Missed control periods: steps k, from the AGV's first active reaction on, to which it
-   reacted not at all or only after the simulator had published step k+1's sample (one
-   period late: 50 ms of wall time at 2x). The AGV publishes a velocity component only when
-   it changes (in straight nothing changes), so the reaction, not a message, is the signal.
-   Also counted: stale reactions, those that ran on an /displacement older than step k's
-   (step k's /time overtook its /displacement).
-3. Command latency, through DDS: a probe node (its own process) records, with each
-   message's MessageInfo, the source timestamp of every /displacement and the source and
-   received timestamps of every velocity command (/AGVxVelocity, /AGVyVelocity,
-   /AGVangularVelocity); a command's latency is its received timestamp at the probe (a
-   subscriber like the simulator) minus the source timestamp of the latest /displacement
-   published before it.
+What is measured, from the nodes' opt-in latency trace (apds_ros2/latency_trace.py; the
+``latency_trace`` parameter of the simulator and the AGV; docs/performance.md, "Latency",
+says why a trace):
 
-Targets: reaction p99 <= 5 ms, no missed period.
+- t_pub(k): CLOCK_MONOTONIC just before the simulator publishes sample k's /displacement.
+- A reaction of the AGV (one per /time message while active) notes the displacement it acted
+  on and t_cmd: the moment its velocity commands have left their publishers (every publish()
+  returned). The AGV sends a component only when it changes (the simulator holds the last
+  command, as the course's does): a reaction that changes nothing sends nothing, and t_cmd is
+  the moment its decision (hold) stood.
+- Sample k is answered by the first reaction that acted on it or on a newer sample (a
+  command from newer data answers for the older sample too). Which sample a reaction acted
+  on: the latest one published before its commands left whose value is the displacement it
+  used. Sample k's latency is t_cmd - t_pub(k) of its answer.
+- The control period is one simulator step: 0.1 sim s, 50 ms of wall time at 2x. A sample
+  is a **missed control period** when no command answering it left within one period of its
+  publication: answered late (e.g. the AGV reacted on the sample before and then on the one
+  after), or never (the run ended first).
 
-    python bench/bench_latency.py [--sim-seconds S] [--rtf 2.0] [--executor events|single]
+Measured: every sample from the AGV's first active reaction to the run's end (the last
+sample excluded: the run ends as it goes out). The run must record about the simulated span
+times the sample rate, (end - first reaction) / step, samples and reactions, and at least
+half the run; else the benchmark says so in one line and exits 1.
+
+Targets: p99 <= 5 ms, max <= 20 ms, no missed period.
+
+    python bench/bench_latency.py [--quick] [--sim-seconds S] [--rtf 2.0]
+                                  [--executor events|single] [--bringup both|one|per-node]
+                                  [--out DIR] [--traces DIR]
 """
 
 from __future__ import annotations
 
-import bisect
-import os
+import itertools
+import shlex
 import sys
 import tempfile
 import time
@@ -41,6 +47,7 @@ from typing import Any
 import yaml
 
 from apds_ros2 import constants as c
+from apds_ros2 import latency_trace as lt
 from apds_ros2.tools.bench import (
     bench_args,
     ensure_domain,
@@ -52,87 +59,129 @@ from apds_ros2.tools.bench import (
     write_result,
 )
 
-COMMAND = './apds bench latency'
-TARGET_P99_MS = 5.0
+SCRIPT = 'python bench/bench_latency.py'
+TARGET_P99_MS, TARGET_MAX_MS = 5.0, 20.0
+QUICK_SIM_S = 15.0          # --quick: Table 1's first 15 sim s (7.5 wall s at 2x) per bring-up
+REQUIRED_SHARE = 0.9        # of the expected samples and reactions, at least
+LOOKBACK = 50               # steps a reaction's displacement is looked for behind its /time
+WORST_KEPT = 10             # the slowest samples, kept with their parts in the raw result
+BRINGUPS = {'one': 'all nodes in one process', 'per-node': 'one process per node'}
 
 
-class StampedPublisher:
-    """The simulator's /displacement publisher, noting when step k's sample goes out."""
-
-    def __init__(self, pub: Any, sim: Any, log: dict[int, tuple[float, float]]) -> None:
-        self._pub, self._sim, self._log = pub, sim, log
-        self.topic_name = pub.topic_name
-
-    def publish(self, msg: Any) -> None:
-        self._log[self._sim._k] = (time.perf_counter(), msg.data)
-        self._pub.publish(msg)
+class NotRecordedError(Exception):
+    """The run recorded nothing, or fewer samples than its span should give."""
 
 
-def probe_process(out: str) -> int:
-    """The probe (run as its own process: rclpy 7.1's EventsExecutor cannot hand MessageInfo
-    to a callback): until SIGINT, note every /displacement's source timestamp and every
-    velocity command's source and received timestamps, then write them to ``out``."""
-    import json
+# --- the checks and the analysis (pure: test/bench/test_bench_latency.py) -------------------
+def require_samples(what: str, got: int, expected: float, share: float = REQUIRED_SHARE) -> None:
+    """Raise NotRecordedError unless ``got`` is at least ``share`` of ``expected`` (and not 0).
 
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.node import Node
-    from std_msgs.msg import Float64
-
-    from apds_ros2.node_support import make_executor
-    from apds_ros2.qos import qos_for
-    rclpy.init()
-    node = Node('bench_latency_probe')
-    displacement: list[int] = []
-    commands: list[tuple[str, int, int]] = []
-    node.create_subscription(
-        Float64, c.DISPLACEMENT,
-        lambda msg, info: displacement.append(int(info['source_timestamp'])),
-        qos_for(c.DISPLACEMENT))
-    for topic in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
-        node.create_subscription(
-            Float64, topic, lambda msg, info, topic=topic: commands.append(
-                (topic, int(info['source_timestamp']), int(info['received_timestamp']))),
-            qos_for(topic))
-    executor = make_executor(c.SINGLE_EXECUTOR)
-    executor.add_node(node)
-    Path(out + '.ready').write_text('')
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    Path(out).write_text(json.dumps({'displacement': displacement, 'commands': commands}))
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    Local: the shared check of apds_ros2/tools/bench.py is not on this branch yet."""
+    if got == 0 or got < share * expected:
+        raise NotRecordedError(f'recorded {got} {what}, expected about {expected:.0f} '
+                          f'(at least {share:.0%})')
 
 
-class Probe:
-    """The probe process, started before the system and stopped after it."""
-
-    def __init__(self, tmp: Path) -> None:
-        import subprocess
-        self.out = tmp / 'probe.json'
-        self._proc = subprocess.Popen([sys.executable, __file__, '--probe-process',
-                                       str(self.out)], stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 60
-        while not Path(str(self.out) + '.ready').exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.0)                     # let its subscriptions match
-
-    def finish(self) -> dict:
-        import json
-        import signal
-        self._proc.send_signal(signal.SIGINT)
-        try:
-            self._proc.wait(timeout=30)
-        except Exception:
-            self._proc.kill()
-            self._proc.wait()
-        return json.loads(self.out.read_text()) if self.out.is_file() else {}
+def summary(values: list[float]) -> dict[str, Any]:
+    """n, p50, p99, max (and mean) of ``values``; None for no values."""
+    if not values:
+        return {'n': 0, 'p50': None, 'p99': None, 'max': None, 'mean': None}
+    return {'n': len(values), 'p50': percentile(values, 0.5), 'p99': percentile(values, 0.99),
+            'max': max(values), 'mean': sum(values) / len(values)}
 
 
+def _acted_on(samples: dict[int, tuple[int, float]], reaction: tuple, step: float) -> int | None:
+    """The sample a reaction acted on: the latest one published before its commands left
+    whose value is the displacement it used (None: none within LOOKBACK steps)."""
+    done, _started, t, e, _sent = reaction
+    kt = round(t / step)
+    for j in range(kt + 1, kt - LOOKBACK, -1):
+        s = samples.get(j)
+        if s is not None and s[1] == e and s[0] < done:
+            return j
+    return None
+
+
+def _answering(samples: dict[int, tuple[int, float]], reactions: list[tuple], step: float
+               ) -> tuple[dict[int, tuple], int, int]:
+    """Each sample's answer: the first reaction that acted on it or on a newer sample (a
+    command from newer data answers the older sample too); how many reactions acted on a
+    sample older than their /time's step (stale); how many matched no sample."""
+    order = sorted(samples)
+    answered: dict[int, tuple] = {}
+    first_open = stale = unmatched = 0           # order[first_open]: the oldest unanswered
+    for r in reactions:
+        j = _acted_on(samples, r, step)
+        if j is None:
+            unmatched += 1
+            continue
+        stale += j < round(r[2] / step)
+        while first_open < len(order) and order[first_open] <= j:
+            answered[order[first_open]] = r
+            first_open += 1
+    return answered, stale, unmatched
+
+
+def analyse(trace_sim: dict[str, list[tuple]], trace_agv: dict[str, list[tuple]],
+            results: dict[str, Any], rtf: float) -> dict[str, Any]:
+    """The figures of one run from its two traces and the simulator's results (see the
+    module docstring). Raises NotRecordedError for a run that recorded nothing or too little."""
+    step = float(results.get('step') or c.CONTROL_PERIOD_S)
+    period_ms = step / rtf * 1e3
+    samples = {}
+    for stamp, k, e in trace_sim.get(lt.SAMPLE, []):
+        samples.setdefault(int(k), (int(stamp), float(e)))
+    reactions = trace_agv.get(lt.COMMAND, [])
+    if not samples:
+        raise NotRecordedError('recorded no /displacement sample (is the simulator traced?)')
+    if not reactions:
+        raise NotRecordedError('recorded no reaction of the AGV (is it traced, and was it active?)')
+    end = float(results.get('time') or 0.0)
+    first_t = float(reactions[0][2])
+    k0, k_end = round(first_t / step), max(samples)
+    expected = (end - first_t) / step
+    window = [k for k in range(k0, k_end) if k in samples]
+    in_window = sum(k0 <= round(r[2] / step) < k_end for r in reactions)
+    require_samples('/displacement samples', len(window), expected)
+    require_samples('AGV reactions', in_window, expected)
+    require_samples('samples over the run (the AGV active late)', len(window),
+                    end / step, share=0.5)
+    answered, stale, unmatched = _answering(samples, reactions, step)
+    require_samples('reactions matched to their samples', len(reactions) - unmatched,
+                    len(reactions))
+    latency, sending, late, unanswered, parts = [], [], [], [], []
+    for k in window:
+        r = answered.get(k)
+        if r is None:
+            unanswered.append(k)
+            continue
+        stamp = samples[k][0]
+        ms = (r[0] - stamp) / 1e6
+        latency.append(ms)
+        if r[4]:
+            sending.append(ms)
+        if ms > period_ms:
+            late.append(k)
+        parts.append((ms, k, (r[1] - stamp) / 1e6, (r[0] - r[1]) / 1e6, r[4]))
+    stamps = [samples[k][0] for k in window]
+    periods = [(b - a) / 1e6 for a, b in itertools.pairwise(stamps)]
+    missed = sorted(late + unanswered)
+    worst = sorted(parts, reverse=True)[:WORST_KEPT]
+    return {
+        'step_s': step, 'control_period_ms': period_ms, 'end_s': end,
+        'first_reaction_s': first_t, 'samples': len(window), 'samples_expected': expected,
+        'reactions': in_window, 'latency_ms': summary(latency),
+        'latency_sending_ms': summary(sending),
+        'wait_ms': summary([p[2] for p in parts]), 'work_ms': summary([p[3] for p in parts]),
+        'missed': len(missed), 'missed_late': len(late), 'missed_unanswered': len(unanswered),
+        'missed_steps_first_20': missed[:20], 'stale_reactions': stale,
+        'unmatched_reactions': unmatched,
+        'sim_period_ms': summary(periods),
+        'worst': [{'step': k, 'latency_ms': ms, 'wait_ms': wait, 'work_ms': work, 'sent': sent}
+                  for ms, k, wait, work, sent in worst]}
+
+
+# --- the runs ---------------------------------------------------------------------------------
 def scenario_file(tmp: Path, sim_seconds: float | None) -> str:
     """'' (Table 1 to its end), or Table 1 cut at sim_seconds."""
     if not sim_seconds:
@@ -146,172 +195,132 @@ def scenario_file(tmp: Path, sim_seconds: float | None) -> str:
     return str(path)
 
 
-def run(sim_seconds: float | None, rtf: float, executor: str, probe_on: bool) -> dict:
-    import rclpy
-    from rclpy.context import Context
-
-    from apds_ros2.system.bringup import ApdsSystem, RunOptions
-    with tempfile.TemporaryDirectory() as tmp:
-        options = RunOptions(mode='realtime', real_time_factor=rtf, algorithm=c.FCFS,
-                             scenario=scenario_file(Path(tmp), sim_seconds),
-                             executor=executor, timeout=7200.0)
-        context = Context()
-        rclpy.init(args=['apds', *options.ros_args()], context=context)
-        system = None
-        probe = Probe(Path(tmp)) if probe_on else None
-        probed: dict = {}
-        published: dict[int, tuple[float, float]] = {}
-        reactions: dict[int, tuple[float, float, float, bool, bool]] = {}
-        try:
-            system = ApdsSystem(options, context)
-            sim, agv = system.sim, system.agv
-            sim._pubs[c.DISPLACEMENT] = StampedPublisher(sim._pubs[c.DISPLACEMENT], sim,
-                                                         published)
-            react = agv._on_step         # bound before on_configure hands it to the gate
-
-            def timed_reaction(step: int, t: float) -> None:
-                start = time.perf_counter()
-                e_used = agv._sense['e']
-                sent = dict(agv._sent)
-                react(step, t)
-                done = time.perf_counter()
-                pub = agv._pubs.get(c.X_VELOCITY)
-                active = pub is not None and pub.is_activated
-                reactions[round(t / sim.config.step)] = (start, done, e_used, active,
-                                                         agv._sent != sent)
-            agv._on_step = timed_reaction
-            t0 = time.perf_counter()
-            results = system.run()
-            wall = time.perf_counter() - t0
-        finally:
-            if system is not None:
-                system.close()
-            rclpy.shutdown(context=context)
-            if probe is not None:
-                probed = probe.finish()
-    return analyse(published, reactions, probed, results, wall, rtf)
+def run(bringup: str, sim_seconds: float | None, rtf: float, executor: str,
+        keep: str = '') -> dict[str, Any]:
+    """One traced run; its results, wall time and analysis (the traces kept in ``keep``)."""
+    with tempfile.TemporaryDirectory(prefix='apds-latency-') as tmp:
+        folder = Path(keep or tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        traces = {name: str(folder / f'{bringup}-{name}.trace') for name in ('sim', 'agv')}
+        for path in traces.values():
+            Path(path).unlink(missing_ok=True)
+        common = dict(mode=c.REALTIME, real_time_factor=rtf, algorithm=c.FCFS,
+                      scenario=scenario_file(Path(tmp), sim_seconds), executor=executor,
+                      timeout=7200.0, agv_overrides={lt.PARAMETER: traces['agv']},
+                      sim_overrides={lt.PARAMETER: traces['sim']})
+        started = time.perf_counter()
+        results = (_in_process(common) if bringup == 'one' else _per_process(common))
+        wall = time.perf_counter() - started
+        sim, agv = lt.read(traces['sim']), lt.read(traces['agv'])
+    return {'bringup': bringup, 'wall_s': wall, 'sim_s': results.get('time'),
+            'complete': results.get('complete'), 'delivered': results.get('delivered'),
+            'analysis': analyse(sim, agv, results, rtf)}
 
 
-def analyse(published: dict, reactions: dict, probe: dict, results: dict, wall: float,
-            rtf: float) -> dict:
-    active = sorted(k for k, r in reactions.items() if r[3])
-    first = active[0] if active else None
-    steps = sorted(k for k in published if first is not None and k >= first)
-    last = steps[-1] if steps else None
-    latencies, missed, late, absent, stale, sent = [], [], 0, 0, 0, 0
-    for k in steps:
-        if k == last:
-            break                  # the final step: the run ends as it is published
-        r = reactions.get(k)
-        t_pub, e_pub = published[k]
-        if r is None:
-            absent += 1
-            missed.append(k)
-            continue
-        latencies.append((r[1] - t_pub) * 1e3)
-        sent += r[4]
-        nxt = published.get(k + 1)
-        if nxt is not None and r[1] > nxt[0]:
-            late += 1
-            missed.append(k)
-        if r[2] != e_pub:
-            stale += 1
-    periods = [(published[k + 1][0] - published[k][0]) * 1e3 for k in steps
-               if k + 1 in published]
-    out = {'sim_time': results['time'], 'wall': wall, 'steps_measured': len(latencies),
-           'first_active_step': first, 'reaction_ms': summary(latencies),
-           'missed_periods': len(missed), 'missed_absent': absent, 'missed_late': late,
-           'missed_steps_first_20': missed[:20], 'stale_reactions': stale,
-           'reactions_that_sent_a_command': sent, 'step_period_ms': summary(periods),
-           'nominal_period_ms': c.CONTROL_PERIOD_S / rtf * 1e3,
-           'complete': results['complete'], 'delivered': results['delivered']}
-    if probe.get('displacement'):
-        disp = sorted(probe['displacement'])
-        cmd_lat, pub_lat = [], []
-        for _topic, source, received in probe['commands']:
-            i = bisect.bisect_right(disp, source) - 1
-            if i < 0:
-                continue
-            cmd_lat.append((received - disp[i]) / 1e6)
-            pub_lat.append((source - disp[i]) / 1e6)
-        out['command_ms'] = summary(cmd_lat)
-        out['command_source_ms'] = summary(pub_lat)
-        out['commands_seen'] = len(probe['commands'])
-        out['probe_displacement_samples'] = len(disp)
+def _in_process(options: dict[str, Any]) -> dict[str, Any]:
+    from apds_ros2.system.bringup import RunOptions, run_once
+    return run_once(RunOptions(**options)) or {}
+
+
+def _per_process(options: dict[str, Any]) -> dict[str, Any]:
+    from apds_ros2.system.multiproc import ProcessOptions, run_processes
+    from apds_ros2.tools.bench import second_domain
+    return run_processes(ProcessOptions(**options, domain_id=second_domain())).results
+
+
+# --- the report -------------------------------------------------------------------------------
+def performance(f: dict[str, Any]) -> dict[str, Any]:
+    """A figure for docs/performance.md (figure()'s readme keyword, where the shared module
+    has it)."""
+    return {**f, 'readme': 'performance'}
+
+
+def figures_of(r: dict[str, Any], command: str) -> list[dict[str, Any]]:
+    a, where = r['analysis'], BRINGUPS[r['bringup']]
+    lat, snd = a['latency_ms'], a['latency_sending_ms']
+    note = (f"{a['samples']} samples over {r['sim_s']:.1f} sim s, {r['wall_s']:.1f} wall s; "
+            f"control period {a['control_period_ms']:g} ms")
+    p99_met = lat['p99'] is not None and lat['p99'] <= TARGET_P99_MS
+    return [performance(f) for f in (
+        figure(f'sample -> command p50, {where}', lat['p50'], 'ms', command, note=note),
+        figure(f'sample -> command p99, {where}', lat['p99'], 'ms', command,
+               target=f'<= {TARGET_P99_MS:g} ms', met=p99_met),
+        figure(f'sample -> command max, {where}', lat['max'], 'ms', command,
+               target=f'<= {TARGET_MAX_MS:g} ms',
+               met=lat['max'] is not None and lat['max'] <= TARGET_MAX_MS),
+        figure(f'missed control periods, {where}', a['missed'], f"of {a['samples']}", command,
+               target='0', met=a['missed'] == 0,
+               note=f"{a['missed_late']} late, {a['missed_unanswered']} never answered"),
+        figure(f'sample -> command p99, reactions that sent one, {where}', snd['p99'], 'ms',
+               command, note=f"{snd['n']} samples, max {fmt(snd['max'], 3)} ms"))]
+
+
+def markdown(runs: list[dict[str, Any]], figures: list[dict[str, Any]], command: str,
+             rtf: float) -> str:
+    rows = []
+    for r in runs:
+        a = r['analysis']
+        lat, snd, sp = a['latency_ms'], a['latency_sending_ms'], a['sim_period_ms']
+        rows.append([BRINGUPS[r['bringup']], a['samples'], fmt(lat['p50'], 3),
+                     fmt(lat['p99'], 3), fmt(lat['max'], 3), a['missed'],
+                     f"{snd['n']}: {fmt(snd['p99'], 3)} / {fmt(snd['max'], 3)}",
+                     f"{fmt(a['wait_ms']['p99'], 3)} / {fmt(a['work_ms']['p99'], 3)}",
+                     f"{fmt(sp['p99'], 1)} / {fmt(sp['max'], 1)}"])
+    period = runs[0]['analysis']['control_period_ms']
+    return (f'## Latency: /displacement sample -> AGV velocity command, realtime x{rtf:g}, '
+            f'Table 1 FCFS\n\n`{command}`; control period {period:g} ms of wall time.\n\n'
+            + markdown_table(('bring-up', 'samples', 'p50 ms', 'p99 ms', 'max ms', 'missed',
+                              'sent a command: n: p99 / max ms',
+                              'p99 ms: to reaction start / reaction',
+                              'sim step period p99 / max ms'), rows)
+            + '\n' + figures_table(figures, 3))
+
+
+def _measuring(argv: list[str]) -> list[str]:
+    """The arguments that change what is measured (not where it is written)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ('--out', '--traces'):
+            skip = True
+        elif not a.startswith(('--out=', '--traces=')):
+            out.append(a)
     return out
 
 
-def summary(values: list[float]) -> dict:
-    if not values:
-        return {'n': 0, 'p50': None, 'p99': None, 'max': None, 'mean': None}
-    return {'n': len(values), 'p50': percentile(values, 0.5), 'p99': percentile(values, 0.99),
-            'p999': percentile(values, 0.999), 'max': max(values),
-            'mean': sum(values) / len(values)}
-
-
-def argparse_hidden() -> str:
-    import argparse
-    return argparse.SUPPRESS
-
-
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     p = bench_args('latency', __doc__.split('\n\n')[0], argv)
     p.add_argument('--sim-seconds', type=float, default=0.0,
                    help='stop after this many sim seconds (default: Table 1 to its end)')
-    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR)
+    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+                   help='real-time factor (default: the course\'s 2.0)')
     p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR)
-    p.add_argument('--no-probe', action='store_true', help='without the DDS probe process')
-    p.add_argument('--probe-process', default='', help=argparse_hidden())
+    p.add_argument('--bringup', choices=('both', *BRINGUPS), default='both')
+    p.add_argument('--traces', default='', help='keep the raw traces in this folder')
     args = p.parse_args(argv)
-    if args.probe_process:
-        return probe_process(args.probe_process)
+    if args.sim_seconds < 0 or args.rtf <= 0:
+        p.error('--sim-seconds must not be negative and --rtf must be positive')
     ensure_domain()
-    sim_seconds = 60.0 if args.quick else (args.sim_seconds or None)
-    print(f'  realtime x{args.rtf:g}, {args.executor} executor, Table 1 FCFS'
-          f'{f" first {sim_seconds:g} s" if sim_seconds else " to the end"} '
-          f'[load {os.getloadavg()[0]:.1f}]', flush=True)
-    r = run(sim_seconds, args.rtf, args.executor, not args.no_probe)
-    rl = r['reaction_ms']
-    span = f'{r["sim_time"]:.1f} sim s in {r["wall"]:.1f} wall s'
-    figures = [
-        figure('reaction latency p50', rl['p50'], 'ms', COMMAND, note=span),
-        figure('reaction latency p99', rl['p99'], 'ms', COMMAND,
-               target=f'<= {TARGET_P99_MS:g} ms',
-               met=rl['p99'] is not None and rl['p99'] <= TARGET_P99_MS),
-        figure('reaction latency max', rl['max'], 'ms', COMMAND),
-        figure('missed control periods', r['missed_periods'], f'of {r["steps_measured"]}',
-               COMMAND, target='0', met=r['missed_periods'] == 0,
-               note=f'{r["missed_absent"]} without reaction, {r["missed_late"]} late'),
-        figure('stale reactions (/time before /displacement)', r['stale_reactions'],
-               f'of {r["steps_measured"]}', COMMAND),
-    ]
-    if 'command_ms' in r:
-        cm = r['command_ms']
-        figures += [
-            figure('command latency p50 (DDS stamps)', cm['p50'], 'ms', COMMAND,
-                   note=f'{r["commands_seen"]} velocity messages'),
-            figure('command latency p99 (DDS stamps)', cm['p99'], 'ms', COMMAND),
-            figure('command latency max (DDS stamps)', cm['max'], 'ms', COMMAND)]
-    sp = r['step_period_ms']
-    rows = [['reaction: /displacement out -> AGV reaction done', rl['n'], fmt(rl['p50'], 3),
-             fmt(rl['p99'], 3), fmt(rl['max'], 3)]]
-    if 'command_ms' in r:
-        cm, cs = r['command_ms'], r['command_source_ms']
-        rows += [['command: /displacement source -> velocity received (probe)', cm['n'],
-                  fmt(cm['p50'], 3), fmt(cm['p99'], 3), fmt(cm['max'], 3)],
-                 ['  of which /displacement source -> velocity source', cs['n'],
-                  fmt(cs['p50'], 3), fmt(cs['p99'], 3), fmt(cs['max'], 3)]]
-    rows.append([f'simulator step period (nominal {r["nominal_period_ms"]:.0f} ms)', sp['n'],
-                 fmt(sp['p50'], 3), fmt(sp['p99'], 3), fmt(sp['max'], 3)])
-    md = (f'## Latency: realtime x{args.rtf:g}, one process ({args.executor}), Table 1 FCFS\n\n'
-          f'{span}; {r["steps_measured"]} control periods measured; missed '
-          f'{r["missed_periods"]}, stale {r["stale_reactions"]}; `{COMMAND}`.\n\n'
-          + markdown_table(('delay', 'n', 'p50 ms', 'p99 ms', 'max ms'), rows)
-          + '\n' + figures_table(figures, 3))
-    write_result(args.out, 'latency', {'command': COMMAND, 'figures': figures, 'run': r,
-                                       'rtf': args.rtf, 'executor': args.executor}, md)
+    sim_seconds = QUICK_SIM_S if args.quick else (args.sim_seconds or None)
+    command = ' '.join([SCRIPT, *map(shlex.quote, _measuring(argv))])
+    runs = []
+    try:
+        for bringup in BRINGUPS if args.bringup == 'both' else (args.bringup,):
+            print(f'  {BRINGUPS[bringup]}: realtime x{args.rtf:g}, {args.executor} executor, '
+                  f'Table 1 FCFS {f"first {sim_seconds:g} s" if sim_seconds else "to its end"}',
+                  flush=True)
+            runs.append(run(bringup, sim_seconds, args.rtf, args.executor, args.traces))
+    except (NotRecordedError, TimeoutError, RuntimeError) as exc:   # RuntimeError: MultiprocError
+        print(f'bench_latency: {BRINGUPS[bringup]}: {exc}', file=sys.stderr)
+        return 1
+    figures = [f for r in runs for f in figures_of(r, command)]
+    write_result(args.out, 'latency', {'command': command, 'figures': figures, 'runs': runs,
+                                       'rtf': args.rtf, 'executor': args.executor},
+                 markdown(runs, figures, command, args.rtf))
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

@@ -25,7 +25,7 @@ PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/c
 # name; 'folder.module' allows one module of a folder). A folder not named here may import
 # the shared modules only.
 SHARED = {'constants', 'qos', 'package', 'messages', 'node_support', 'lifecycle_node',
-          'algorithm', 'lockstep', 'track'}
+          'algorithm', 'lockstep', 'track', 'latency_trace'}
 MAY_IMPORT = {
     'agv': SHARED,
     'scheduler': SHARED | {'delivery.machine'},   # the SS reads the DS's phase (recovery)

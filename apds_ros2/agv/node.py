@@ -9,12 +9,14 @@ decides.
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import Float64
 
 from apds_interfaces.msg import AgvCommand, AgvState
 from apds_ros2 import constants as c
+from apds_ros2 import latency_trace
 from apds_ros2.agv import commands, controllers
 from apds_ros2.agv import machine as m
 from apds_ros2.lifecycle_node import ApdsLifecycleNode
@@ -55,6 +57,7 @@ class AgvNode(ApdsLifecycleNode):
         self._sent: dict[str, float] = {}   # the velocity components last sent
         self._intake = commands.Intake()
         self.ignored_history = 0            # latched commands not executed (recovery)
+        self._trace = latency_trace.from_parameter(self)   # opt-in: bench/bench_latency.py
 
     @property
     def mode(self) -> str:
@@ -125,6 +128,8 @@ class AgvNode(ApdsLifecycleNode):
         if self._params is None or not self.active:
             self._event = None
             return
+        trace = self._trace
+        started = time.perf_counter_ns() if trace is not None else 0
         self._intake, early = commands.first_reaction(self._intake, t)
         if early is not None:
             self._take(early)
@@ -136,11 +141,15 @@ class AgvNode(ApdsLifecycleNode):
         gate = self._gate
         # The ECS holds the last command until the next, as the course simulator does: send a
         # component only when it changes (in straight and at a stop, nothing changes).
+        sent = 0
         for topic, value in ((c.X_VELOCITY, out.x_velocity), (c.Y_VELOCITY, out.y_velocity),
                              (c.ANGULAR_VELOCITY, out.angular_velocity)):
             if self._sent.get(topic) != value:
                 self._sent[topic] = value
                 gate.publish(self._pubs[topic], Float64(data=value))
+                sent += 1
+        if trace is not None:   # the commands have left their publishers
+            trace.write(latency_trace.COMMAND, started, t, inp.e, sent)
         if self._state.mode is not before:   # watchers want changes, not 10 Hz repeats
             gate.publish(self._pubs[c.AGV_STATE], AgvState(
                 state=self._state.mode.value, x_velocity=out.x_velocity,

@@ -37,6 +37,7 @@ from apds_interfaces.msg import (
 )
 from apds_interfaces.srv import SubmitRequest
 from apds_ros2 import constants as c
+from apds_ros2 import latency_trace
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.config import PARAMETERS, checked_config
 from apds_ros2.ecs.random_requests import RandomRequests
@@ -106,6 +107,7 @@ class EcsSimNode(Node):
                 c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
                 c.DISPLACEMENT)}
         self._samples[c.CLOCK] = (self._pubs[c.CLOCK], Clock())
+        self._trace = latency_trace.from_parameter(self)   # opt-in: bench/bench_latency.py
 
         self._coordinator: LockstepCoordinator | None = None
         if self._lockstep:
@@ -385,7 +387,7 @@ class EcsSimNode(Node):
         if world.algorithm != self._sent_algorithm:
             self._sent_algorithm = world.algorithm
             self._send(pubs[c.ALGORITHM], String(data=world.algorithm))
-        samples = self._samples
+        samples, trace = self._samples, self._trace
         for topic, value in ((c.X_POSITION, world.x), (c.Y_POSITION, world.y),
                              (c.ANGLE_POSITION, world.theta),
                              (c.ANGLE_POSITION_SPEC, world.theta),
@@ -397,6 +399,8 @@ class EcsSimNode(Node):
                 msg.clock.sec, msg.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
             else:
                 msg.data = float(value)
+                if trace is not None and topic == c.DISPLACEMENT:
+                    trace.hold(latency_trace.SAMPLE, k, msg.data)
             self._send(pub, msg)
 
 
