@@ -72,14 +72,14 @@ class NotRecordedError(Exception):
     """The run recorded nothing, or fewer samples than its span should give."""
 
 
-# --- the checks and the analysis (pure: test/bench/test_bench_latency.py) -------------------
+# --- the checks and the analysis (pure: test/bench/test_latency_analysis.py) -------------------
 def require_samples(what: str, got: int, expected: float, share: float = REQUIRED_SHARE) -> None:
     """Raise NotRecordedError unless ``got`` is at least ``share`` of ``expected`` (and not 0).
 
     Local: the shared check of apds_ros2/tools/bench.py is not on this branch yet."""
     if got == 0 or got < share * expected:
         raise NotRecordedError(f'recorded {got} {what}, expected about {expected:.0f} '
-                          f'(at least {share:.0%})')
+                               f'(at least {share:.0%})')
 
 
 def summary(values: list[float]) -> dict[str, Any]:
@@ -135,7 +135,8 @@ def analyse(trace_sim: dict[str, list[tuple]], trace_agv: dict[str, list[tuple]]
     if not samples:
         raise NotRecordedError('recorded no /displacement sample (is the simulator traced?)')
     if not reactions:
-        raise NotRecordedError('recorded no reaction of the AGV (is it traced, and was it active?)')
+        raise NotRecordedError('recorded no reaction of the AGV (is it traced, and was it '
+                               'active?)')
     end = float(results.get('time') or 0.0)
     first_t = float(reactions[0][2])
     k0, k_end = round(first_t / step), max(samples)
