@@ -4,16 +4,18 @@ each process, so that every thread (the executor's and Fast DDS's) and the whole
 process (start-up to shut-down) counts.
 
 * in process: ``apds_bringup --algorithm A --executor E`` (every node and the simulator in one
-  process, as ./apds run), for E = events and single (single once, FCFS only: ~2.5 min);
+  process, as ./apds run), on the EventsExecutor (./apds run's default); with --with-single
+  also on the SingleThreadedExecutor (once, FCFS only: ~2 min);
 * one process per node (apds_ros2/system/multiproc.py), per process and summed: the console scripts
-  as shipped on the EventsExecutor (node_support's default), and with APDS_EXECUTOR=single
-  (FCFS only);
+  as shipped on the EventsExecutor (node_support's default), and with --with-single
+  APDS_EXECUTOR=single (FCFS only);
 * a floor: ``python -c 'import rclpy; rclpy.init(); Node(...)'`` in one process, for what
   the interpreter, rclpy and one DDS participant take before any of our code.
 
-CPU time is repeated (--repeats, default 3; best and median); peak RSS is the maximum seen.
+CPU time is repeated (--repeats, default 2; best and median); peak RSS is the maximum seen.
+--quick: one repetition of FCFS on the one-package scenario (single.yaml).
 
-    python bench/bench_resources.py [--repeats 3] [--out out/bench] [--quick]
+    python bench/bench_resources.py [--repeats 2] [--with-single] [--out out/bench] [--quick]
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import time
 from pathlib import Path
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.scenario import SCENARIO_DIR
 from apds_ros2.system.multiproc import ProcessOptions, executable, run_processes
 from apds_ros2.tools.bench import (
     ROOT,
@@ -34,13 +37,19 @@ from apds_ros2.tools.bench import (
     ensure_domain,
     figure,
     figures_table,
+    load_now,
+    loads,
     markdown_table,
+    measured,
+    require_samples,
     second_domain,
     spread,
     write_result,
 )
 
 COMMAND = './apds bench resources'
+QUICK_SCENARIO = str((SCENARIO_DIR / 'single.yaml').relative_to(ROOT))
+_scenario: list[str] = []         # --quick: [QUICK_SCENARIO]
 FLOOR = ("import rclpy, time; from rclpy.node import Node; rclpy.init(); n = Node('floor'); "
          "time.sleep(2.0); n.destroy_node(); rclpy.shutdown()")
 
@@ -66,7 +75,7 @@ def in_process(algorithm: str, executor: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         results = Path(tmp) / 'results.json'
         out = waited([*executable('apds_bringup', 'apds_ros2.system.bringup'),
-                      '--algorithm', algorithm,
+                      '--algorithm', algorithm, *(['--scenario', *_scenario] if _scenario else []),
                       '--executor', executor, '--results', str(results)])
         r = json.loads(results.read_text())
     out['sim_time'] = r['time']
@@ -80,6 +89,7 @@ def multi(algorithm: str, launcher: str, executor: str) -> dict:
     if not _multi_domain:
         _multi_domain.append(second_domain())
     run = run_processes(ProcessOptions(algorithm=algorithm, launcher=launcher, executor=executor,
+                                       scenario=''.join(_scenario),
                                        timeout=3600.0, start_timeout=120.0,
                                        domain_id=_multi_domain[0]))
     procs = {p.node: {'cpu_s': p.cpu_s, 'user_s': p.user_s, 'system_s': p.system_s,
@@ -93,29 +103,40 @@ def multi(algorithm: str, launcher: str, executor: str) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = bench_args('resources', __doc__.split('\n\n')[0], argv)
-    p.add_argument('--repeats', type=int, default=3)
+    p.add_argument('--repeats', type=int, default=2)
+    p.add_argument('--with-single', action='store_true',
+                   help='also on the SingleThreadedExecutor (~4 min more)')
     args = p.parse_args(argv)
+    if not 1 <= args.repeats <= 20:
+        p.error(f'--repeats {args.repeats}: give 1..20')
     ensure_domain()
     repeats = 1 if args.quick else args.repeats
     algorithms = (c.FCFS,) if args.quick else c.ALGORITHMS
+    if args.quick:
+        _scenario.append(QUICK_SCENARIO)
+    single = args.with_single and not args.quick
     plan = [('in process, EventsExecutor', 'events', a, repeats, lambda a: in_process(a, 'events'))
             for a in algorithms]
-    if not args.quick:
+    if single:
         plan.append(('in process, SingleThreadedExecutor', 'single', c.FCFS, 1,
                      lambda a: in_process(a, 'single')))
     plan += [('process per node, console scripts, EventsExecutor', 'multi-events', a, repeats,
               lambda a: multi(a, 'scripts', 'events')) for a in algorithms]
-    if not args.quick:
+    if single:
         plan.append(('process per node, console scripts, SingleThreadedExecutor', 'multi-single',
                      c.FCFS, 1, lambda a: multi(a, 'scripts', 'single')))
 
-    floor = [waited([sys.executable, '-c', FLOOR]) for _ in range(repeats)]
-    measured = []
+    floor = []
+    for _ in range(repeats):
+        started = load_now()
+        floor.append(measured(waited([sys.executable, '-c', FLOOR]), started))
+    done = []
     for label, key, alg, n, fn in plan:
         runs = []
         for i in range(n):
+            started = load_now()
             try:
-                runs.append(fn(alg))
+                runs.append(measured(fn(alg), started))
             except (RuntimeError, TimeoutError) as exc:
                 print(f'  {label} {alg}: {str(exc).splitlines()[0]}', flush=True)
                 break
@@ -123,13 +144,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f'  {label:<58} {alg:<4} {i + 1}/{n}: CPU {r["cpu_s"]:6.2f} s, peak RSS '
                   f'{r["maxrss_mib"]:6.1f} MiB, wall {r["wall"]:6.1f} s '
                   f'[load {os.getloadavg()[0]:.1f}]', flush=True)
-        measured.append({'label': label, 'key': key, 'algorithm': alg, 'runs': runs})
+        done.append({'label': label, 'key': key, 'algorithm': alg, 'runs': runs})
+    require_samples('process usages (runs)', sum(len(m['runs']) for m in done),
+                    sum(n for *_, n, _ in plan))
 
     rows, figures, per_process_rows = [], [], []
     f = spread([x['cpu_s'] for x in floor])
     rows.append(['floor: python + rclpy.init + one node (2 s idle)', '-', f'{f["best"]:.2f} / '
                  f'{f["median"]:.2f}', '-', f'{max(x["maxrss_mib"] for x in floor):.1f}', '-'])
-    for m in measured:
+    for m in done:
         if not m['runs']:
             rows.append([m['label'], m['algorithm'], 'failed', '-', '-', '-'])
             continue
@@ -142,11 +165,17 @@ def main(argv: list[str] | None = None) -> int:
                      f'{cpu["best"] / sim * 1e3:.1f}', f'{peak:.1f}', total])
         m['summary'] = {'cpu_s': cpu, 'peak_rss_mib': peak, 'sim_time': sim,
                         'cpu_ms_per_sim_s': cpu['best'] / sim * 1e3}
-        figures.append(figure(f'{m["label"]}, Table 1 {m["algorithm"]}: CPU time (best)',
-                              cpu['best'], 's', COMMAND, note=f'median {cpu["median"]:.2f} s'))
-        figures.append(figure(f'{m["label"]}, Table 1 {m["algorithm"]}: peak RSS'
-                              + (' (largest process)' if total != '-' else ''), peak, 'MiB',
-                              COMMAND))
+        shown = 'performance' if m['key'] == 'events' and m['algorithm'] == c.FCFS else ''
+        what = f'{m["label"]}, {"single.yaml" if _scenario else "Table 1"} {m["algorithm"]}'
+        figures.append(figure(f'{what}: CPU time (best)', cpu['best'], 's', COMMAND,
+                              note=f'median {cpu["median"]:.2f} s', load=loads(m['runs']),
+                              readme=shown))
+        figures.append(figure(f'{what}: peak RSS' + (' (largest process)' if total != '-'
+                                                     else ''), peak, 'MiB', COMMAND,
+                              load=loads(m['runs']), readme=shown))
+        if total != '-':
+            figures.append(figure(f'{what}: peak RSS, all processes', float(total.split()[0]),
+                                  'MiB', COMMAND, load=loads(m['runs'])))
         if 'processes' in m['runs'][0]:
             for node in m['runs'][0]['processes']:
                 cpus = spread([r['processes'][node]['cpu_s'] for r in m['runs']])
@@ -163,8 +192,10 @@ def main(argv: list[str] | None = None) -> int:
           + markdown_table(('bring-up', 'alg', 'process', 'CPU s', 'peak RSS MiB'),
                            per_process_rows)
           + '\n' + figures_table(figures))
-    write_result(args.out, 'resources', {'command': COMMAND, 'figures': figures,
-                                         'floor': floor, 'measured': measured}, md)
+    runs = [{'label': 'floor', **r} for r in floor] + [
+        {'label': m['label'], 'algorithm': m['algorithm'], **r} for m in done for r in m['runs']]
+    write_result(args.out, 'resources', {'figures': figures, 'runs': runs,
+                                         'scenario': ''.join(_scenario) or 'Table 1'}, md)
     return 0
 
 

@@ -12,17 +12,15 @@ machine, shared with the load generator itself). Reported per phase: requests, e
 sustained req/s, latency p50/p90/p99/max.
 
 By default the endpoint under test is started here, as ``./apds sim`` in a subprocess of its
-own (the course simulator is a separate program too), in the ROS_DOMAIN_ID of the
-environment; ``--url`` targets one already running (loopback addresses only).
+own (the course simulator is a separate program too), in a DDS domain of its own;
+``--url`` targets one already running (loopback addresses only). --quick: 2 s per phase.
 
-    source scripts/env.sh
-    ROS_DOMAIN_ID=42 python bench/bench_shim_load.py                 # both phases, 10 s each
+    ./apds bench shim                                      # both phases, 10 s each
     python bench/bench_shim_load.py --url http://127.0.0.1:3000 --phase course
 """
 
 from __future__ import annotations
 
-import argparse
 import ipaddress
 import json
 import multiprocessing as mp
@@ -38,7 +36,20 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from apds_ros2.tools.bench import (
+    ROOT,
+    bench_args,
+    ensure_domain,
+    figure,
+    figures_table,
+    load_now,
+    loads,
+    measured,
+    require_samples,
+    write_result,
+)
+
+COMMAND = './apds bench shim'
 TOPICS = ('/time', '/AGVxPosition', '/AGVyPosition', '/AGVanglePosition', '/displacement',
           '/request', '/algorithm', '/AVGanglePosition')
 MAX_REQUESTS_PER_CLIENT = 500_000
@@ -194,8 +205,8 @@ def wait_up(url: str, timeout: float = 30.0) -> None:
     raise SystemExit(f'no ros_shim endpoint answered at {url} within {timeout:.0f} s')
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+def main(argv: list[str] | None = None) -> int:
+    p = bench_args('shim', __doc__.split('\n\n')[0], argv)
     p.add_argument('--url', default='', help='an endpoint already running (loopback only)')
     p.add_argument('--port', type=int, default=0, help='port for the endpoint started here')
     p.add_argument('--phase', choices=('course', 'saturate', 'both'), default='both')
@@ -212,30 +223,34 @@ def main() -> int:
                    help="'raw' (default): a bare socket per request, so the load generator "
                         "takes little of the CPU it shares with the endpoint; 'urllib': as a "
                         'course program does')
-    p.add_argument('--json', default='', help='also write the results here')
-    args = p.parse_args()
+    args = p.parse_args(argv)
     if not (0 < args.duration <= 300 and 1 <= args.clients <= 256 and args.processes >= 1):
         p.error('duration 0..300 s, clients 1..256, processes >= 1')
+    duration = 2.0 if args.quick else args.duration
     phases = ['course', 'saturate'] if args.phase == 'both' else [args.phase]
     proc = None
     if args.url:
         url = loopback_only(args.url)
     else:
+        ensure_domain()
         port = args.port
         if not port:
             with socket.socket() as s:
                 s.bind(('127.0.0.1', 0))
                 port = s.getsockname()[1]
         url = f'http://127.0.0.1:{port}'
-        proc = start_endpoint(port, len(phases) * (args.duration + 5) + 40)
+        proc = start_endpoint(port, len(phases) * (duration + 5) + 40)
+    rows = []
     try:
         wait_up(url)
         time.sleep(1.0)          # let the simulator publish everything once
-        rows = [run_phase(url, ph, args.clients, args.processes,
-                          args.period if ph == 'course' else 0.0, args.duration,
-                          args.post_every, args.keep_alive,
-                          args.client == 'raw' and not args.keep_alive,
-                          proc.pid if proc is not None else None) for ph in phases]
+        for ph in phases:
+            started = load_now()
+            rows.append(measured(run_phase(
+                url, ph, args.clients, args.processes, args.period if ph == 'course' else 0.0,
+                duration, args.post_every, args.keep_alive,
+                args.client == 'raw' and not args.keep_alive,
+                proc.pid if proc is not None else None), started))
     finally:
         if proc is not None:
             proc.terminate()
@@ -243,25 +258,39 @@ def main() -> int:
                 proc.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 proc.kill()
-    print(f'ros_shim endpoint {url}: {args.clients} clients in {args.processes} processes, '
-          f'{"keep-alive" if args.keep_alive else "a new connection per request"} '
-          f'({"http.client" if args.keep_alive else args.client}), '
-          f'POST every {args.post_every or "-"}; {os.cpu_count()} CPUs shared with the load')
-    print(f'{"phase":<9} {"requests":>9} {"errors":>6} {"req/s":>8} {"p50 ms":>7} '
-          f'{"p90 ms":>7} {"p99 ms":>7} {"max ms":>7} {"server CPU":>10}')
     for r in rows:
-        cpu = '-' if r['server_cpu'] is None else f'{100 * r["server_cpu"]:.0f}% core'
-        print(f'{r["phase"]:<9} {r["requests"]:>9} {r["errors"]:>6} {r["req_per_s"]:>8.0f} '
-              f'{r["p50_ms"]:>7.2f} {r["p90_ms"]:>7.2f} {r["p99_ms"]:>7.2f} '
-              f'{r["max_ms"]:>7.1f} {cpu:>10}')
-    sat = next((r for r in rows if r['phase'] == 'saturate'), None)
-    if sat is not None:
-        print(f'capacity {sat["req_per_s"]:.0f} req/s = {sat["req_per_s"] / COURSE_TARGET:.1f}x '
-              f'the course\'s ~{COURSE_TARGET:.0f} req/s (8 subscribers at 10 ms)')
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1) + '\n')
+        require_samples(f'requests in the {r["phase"]} phase', r['requests'], 1)
+    how = (f'{args.clients} clients in {args.processes} processes, '
+           f'{"keep-alive" if args.keep_alive else "a new connection per request"} '
+           f'({"http.client" if args.keep_alive else args.client}), POST every '
+           f'{args.post_every or "-"}, {duration:g} s per phase; {os.cpu_count()} CPUs shared '
+           'with the load')
+    table = ['| phase | requests | errors | req/s | p50 ms | p90 ms | p99 ms | max ms | '
+             'server CPU |', '|---|---|---|---|---|---|---|---|---|']
+    figures = []
+    for r in rows:
+        cpu = '-' if r['server_cpu'] is None else f'{100 * r["server_cpu"]:.0f} % of a core'
+        table.append(f'| {r["phase"]} | {r["requests"]} | {r["errors"]} | '
+                     f'{r["req_per_s"]:.0f} | {r["p50_ms"]:.2f} | {r["p90_ms"]:.2f} | '
+                     f'{r["p99_ms"]:.2f} | {r["max_ms"]:.1f} | {cpu} |')
+        load = loads([r])
+        label = ('at the course\'s polling load (8 clients, 10 ms)' if r['phase'] == 'course'
+                 else 'flat out (capacity)')
+        target = (f'>= {COURSE_TARGET:g} req/s, 0 errors' if r['phase'] == 'course' else '')
+        figures += [
+            figure(f'ros_shim endpoint {label}: requests/s', r['req_per_s'], 'req/s', COMMAND,
+                   target=target, load=load, readme='performance',
+                   met=(r['req_per_s'] >= 0.95 * COURSE_TARGET and r['errors'] == 0)
+                   if r['phase'] == 'course' else None,
+                   note=f'p99 {r["p99_ms"]:.2f} ms, {r["errors"]} errors of {r["requests"]}'),
+            figure(f'ros_shim endpoint {label}: latency p99', r['p99_ms'], 'ms', COMMAND,
+                   load=load, note=f'p50 {r["p50_ms"]:.2f} ms, max {r["max_ms"]:.1f} ms')]
+    md = (f'## ros_shim endpoint under load (loopback)\n\n{how}.\n\n'
+          + '\n'.join(table) + '\n\n' + figures_table(figures, 2))
+    write_result(args.out, 'shim', {'figures': figures, 'runs': rows, 'url_given': bool(args.url)},
+                 md)
     return 0 if all(r['errors'] == 0 for r in rows) else 1
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -1,34 +1,37 @@
 """How fast the system does its job: Table 1 (FCFS and EDF) in lockstep mode with the full
 ROS 2 graph, as a multiple of real time (simulated seconds / wall seconds) and of the course
-simulator's 2x, brought up four ways, against the same composition without ROS:
+simulator's 2x, brought up several ways, against the same composition without ROS; every
+configuration first on the machine as it is (idle), then again under load: busy loops
+(bench.BackgroundLoad) holding the 1-minute load average near --loaded (default 5), in the
+same invocation, each run recording the load it saw.
 
 * offline     run_offline (apds_ros2/system/offline.py): the same machines and world, no ROS; the
               ceiling, byte-identical results.
 * events      one process, every node on rclpy.experimental.EventsExecutor (./apds run's
-              default), as bringup.run_once does it.
-* single      one process, SingleThreadedExecutor.
-* multi       one process per node (apds_ros2/system/multiproc.py): the console scripts as shipped
-              (APDS_EXECUTOR events = node_support's default, then single), and the same
-              mains through multiproc's 'timed-spin' launcher (the spin node_support.run_node
-              now has; it hung on EventsExecutor.spin() before, docs/performance.md).
+              default), as bringup.run_once does it, in a fresh process per run.
+* multi-scripts-events   one process per node (apds_ros2/system/multiproc.py): the console
+              scripts as shipped (node_support's default executor).
 * demo        the whole ``./apds demo`` (both runs, the report and its plots) through a
               subprocess, against the simulated span of its two runs.
+* on request (--only): single (one process, SingleThreadedExecutor, ~2 min a run),
+              multi-scripts-single, multi-timed-spin-events, profile.
 
 Per run: *end to end* is the wall time from bring-up to the results (rclpy.init, node
 creation, discovery, lifecycle bring-up, every step; for multi: from the first spawn to the
 results file); *stepping* is from the simulator's step 0 to its last step (in process: timed
 at the simulator's step; multi: the simulator's log stamps). Each configuration is repeated
-(--repeats, default 3; the slow SingleThreadedExecutor ones once per algorithm unless
---repeats-slow) and the best and the median are reported. Targets: >= 100x real time in one
-process, >= 30x with one process per node, >= 100x for the demo, all end to end.
+(--repeats, default 2, to keep a full ./apds bench within ~25 min) and the best and the median
+are reported. Targets (issue 13): in one process >= 116x idle and >= 100x at load ~5, one
+process per node >= 57x idle, the demo >= 112x idle, all end to end. --quick: one run of FCFS
+on the one-package scenario (single.yaml), under load only offline and events, no settling.
 
---profile (default on, off with --quick) samples one in-process EventsExecutor FCFS run with
-py-spy --native (a separate process) and sorts every sample of the executor's thread into
-where the time goes per step (DDS publish, take and deserialisation, our Python, rclpy's,
-the executor's C++); the per-thread CPU times of an unprofiled run show what the DDS threads
-add. Without py-spy installed it falls back to cProfile (no native split).
+--profile samples one in-process EventsExecutor FCFS run with py-spy --native (a separate
+process) and sorts every sample of the executor's thread into where the time goes per step
+(DDS publish, take and deserialisation, our Python, rclpy's, the executor's C++); the
+per-thread CPU times of an unprofiled run show what the DDS threads add. Without py-spy
+installed it falls back to cProfile (no native split).
 
-    python bench/bench_speed.py [--repeats 3] [--repeats-slow 1] [--no-profile] [--quick]
+    python bench/bench_speed.py [--repeats 2] [--loaded 5] [--only events,demo] [--profile]
 """
 
 from __future__ import annotations
@@ -44,9 +47,12 @@ import sys
 import tempfile
 import time
 from argparse import SUPPRESS
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.scenario import SCENARIO_DIR
 from apds_ros2.tools.bench import (
     ROOT,
     bench_args,
@@ -54,16 +60,20 @@ from apds_ros2.tools.bench import (
     figure,
     figures_table,
     fmt,
+    load_now,
+    loads,
     markdown_table,
+    measured,
+    require_samples,
     spread,
+    under_load,
     write_result,
 )
 
 COMMAND = './apds bench speed'
-TARGET_IN_PROCESS = 100.0
-TARGET_MULTI = 30.0
-TARGET_DEMO = 100.0
 COURSE = c.COURSE_REAL_TIME_FACTOR
+LOADED = 5.0
+QUICK_SCENARIO = str((SCENARIO_DIR / 'single.yaml').relative_to(ROOT))
 
 
 # --- one run each way ---------------------------------------------------------------------------
@@ -121,7 +131,8 @@ def in_process(algorithm: str, executor: str, with_threads: bool = False) -> dic
     from rclpy.context import Context
 
     from apds_ros2.system.bringup import ApdsSystem, RunOptions
-    options = RunOptions(algorithm=algorithm, executor=executor, timeout=3600.0)
+    options = RunOptions(algorithm=algorithm, executor=executor, timeout=3600.0,
+                         scenario=''.join(_SCENARIO))
     marks: dict[str, float] = {}
     before = thread_cpu() if with_threads else {}
     cpu0 = cpu_seconds()
@@ -179,6 +190,7 @@ def isolated(algorithm: str, executor: str, with_threads: bool = False) -> dict:
     cmd = [sys.executable, __file__, '--one', executor, algorithm]
     cmd += ['--threads'] if with_threads else []
     cmd += ['--never-idle'] if _NEVER_IDLE else []
+    cmd += ['--scenario', *_SCENARIO] if _SCENARIO else []
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     for line in reversed(proc.stdout.splitlines()):
         if line.startswith(RESULT):
@@ -188,13 +200,14 @@ def isolated(algorithm: str, executor: str, with_threads: bool = False) -> dict:
 
 RESULT = 'BENCH_RESULT '
 _NEVER_IDLE: list[bool] = []     # --never-idle given
+_SCENARIO: list[str] = []        # --quick or --scenario: [its path]; [] = Table 1
 
 
 def offline(algorithm: str) -> dict:
     from apds_ros2.system.offline import OfflineOptions, run_offline
     cpu0 = cpu_seconds()
     t0 = time.perf_counter()
-    r = run_offline(OfflineOptions(algorithm=algorithm))
+    r = run_offline(OfflineOptions(algorithm=algorithm, scenario=''.join(_SCENARIO)))
     wall = time.perf_counter() - t0
     return {'wall': wall, 'cpu': cpu_seconds() - cpu0, 'stepping': wall, 'sim_time': r['time'],
             'steps': r['steps'], 'complete': r['complete'], 'makespan': r['makespan']}
@@ -209,6 +222,7 @@ def multi(algorithm: str, launcher: str, executor: str, start_timeout: float | N
     if not _multi_domain:
         _multi_domain.append(second_domain())
     run = run_processes(ProcessOptions(algorithm=algorithm, launcher=launcher, executor=executor,
+                                       scenario=''.join(_SCENARIO),
                                        timeout=3600.0, start_timeout=start_timeout,
                                        domain_id=_multi_domain[0]))
     r = run.results
@@ -222,21 +236,27 @@ def multi(algorithm: str, launcher: str, executor: str, start_timeout: float | N
 
 
 def demo() -> dict:
+    """The whole ./apds demo in a subprocess; its CPU from os.wait4 (its worker included; not
+    the load generator's loops, which are children of this process too)."""
     out = Path(tempfile.mkdtemp(prefix='apds-bench-demo-'))
     try:
-        cpu0 = cpu_seconds(resource.RUSAGE_CHILDREN)
+        extra = ['--scenario', *_SCENARIO, '--no-plots'] if _SCENARIO else []
         t0 = time.perf_counter()
-        proc = subprocess.run([str(ROOT / 'apds'), 'demo', '--out', str(out)], cwd=ROOT,
-                              capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-        cpu = cpu_seconds(resource.RUSAGE_CHILDREN) - cpu0
-        if proc.returncode != 0:
-            raise RuntimeError(f'./apds demo exited {proc.returncode}: {proc.stdout[-1500:]}'
-                               f'{proc.stderr[-1500:]}')
+        with tempfile.TemporaryFile() as log:
+            proc = subprocess.Popen([str(ROOT / 'apds'), 'demo', '--out', str(out), *extra],
+                                    cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall = time.perf_counter() - t0
+            log.seek(0)
+            stdout = log.read().decode(errors='replace')
+        cpu = usage.ru_utime + usage.ru_stime
+        returncode = proc.returncode = os.waitstatus_to_exitcode(status)
+        if returncode != 0:
+            raise RuntimeError(f'./apds demo exited {returncode}: {stdout[-1500:]}')
         sims = {alg: json.loads((out / f'sim-{alg}.json').read_text())
                 for alg in c.ALGORITHMS if (out / f'sim-{alg}.json').is_file()}
         runs = {alg: float(m) for alg, m in re.findall(
-            r'\[(\w+)\] \d+/\d+ delivered, sim [\d.]+ s in ([\d.]+) s wall', proc.stdout)}
+            r'\[(\w+)\] \d+/\d+ delivered, sim [\d.]+ s in ([\d.]+) s wall', stdout)}
         return {'wall': wall, 'cpu': cpu, 'sim_time': sum(s['time'] for s in sims.values()),
                 'run_walls': runs, 'complete': all(s['complete'] for s in sims.values())}
     finally:
@@ -351,22 +371,120 @@ def rate(sim: float, wall: float | None) -> float | None:
     return None if not wall else sim / wall
 
 
+DEFAULT_CONFIGS = ('offline', 'events', 'multi-scripts-events', 'demo')
+QUICK_LOADED = ('offline', 'events')
+# Targets (issue 13): at least where the landed code was on an idle machine, and 100x in one
+# process at load ~5.
+TARGETS = {('events', 'idle'): 116.0, ('events', 'loaded'): 100.0,
+           ('multi-scripts-events', 'idle'): 57.0, ('demo', 'idle'): 112.0}
+IN_README = ('offline', 'events', 'multi-scripts-events', 'demo')
+
+
+def configurations(repeats: int, slow: int) -> dict[str, tuple[str, int, Any]]:
+    return {
+        'offline': ('no ROS (run_offline): the ceiling', repeats, offline),
+        'events': ('one process, EventsExecutor', repeats,
+                   lambda a: isolated(a, 'events')),
+        'single': ('one process, SingleThreadedExecutor', slow,
+                   lambda a: isolated(a, 'single')),
+        'multi-scripts-events': ('one process per node, console scripts, EventsExecutor',
+                                 repeats, lambda a: multi(a, 'scripts', 'events', 120.0)),
+        'multi-scripts-single': ('one process per node, console scripts, '
+                                 'SingleThreadedExecutor', slow,
+                                 lambda a: multi(a, 'scripts', 'single', 120.0)),
+        'multi-timed-spin-events': ('one process per node, EventsExecutor, timed-spin launcher',
+                                    repeats, lambda a: multi(a, 'timed-spin', 'events', 120.0)),
+        'demo': ('./apds demo as a whole (both runs, the report)', repeats, None),
+    }
+
+
+def measure_phase(phase: str, configs: dict, keys: Sequence[str], algorithms: Sequence[str],
+                  runs: list[dict]) -> None:
+    """Every repetition of ``keys`` in this phase, appended to ``runs`` (raw, with loads)."""
+    for key in keys:
+        _, n, fn = configs[key]
+        for i in range(n):
+            for alg in ('FCFS+EDF',) if key == 'demo' else algorithms:
+                started = load_now()
+                try:
+                    r = demo() if key == 'demo' else fn(alg)
+                except (RuntimeError, TimeoutError) as exc:
+                    print(f'  {phase} {key} {alg}: {type(exc).__name__}: '
+                          f'{str(exc).splitlines()[0]}', flush=True)
+                    continue
+                runs.append(measured({'phase': phase, 'config': key, 'algorithm': alg,
+                                      'repetition': i, **r}, started))
+                print(f'  {phase:<6} {key:<24} {alg:<8} {i + 1}/{n}: end to end '
+                      f'{r["wall"]:7.2f} s ({rate(r["sim_time"], r["wall"]):6.1f}x), stepping '
+                      f'{fmt(r.get("stepping"), 2)} s '
+                      f'({fmt(rate(r["sim_time"], r.get("stepping")))}x) '
+                      f'[load {load_now():.1f}]', flush=True)
+
+
+def summarise(phase: str, key: str, label: str, runs: list[dict], load_text: str) -> tuple[
+        dict, list, dict]:
+    """One configuration in one phase: its summary, its table row and its figure."""
+    by_rep: dict[int, list[dict]] = collections.defaultdict(list)
+    for r in runs:
+        by_rep[r['repetition']].append(r)
+    reps = [rs for _, rs in sorted(by_rep.items())]
+    sim = sum(r['sim_time'] for r in reps[0])
+    walls = spread([sum(r['wall'] for r in rs) for rs in reps])
+    cpus = spread([sum(r['cpu'] for r in rs) for rs in reps])
+    v = {'sim_time': sim, 'wall': walls, 'cpu': cpus, 'rate_best': sim / walls['best'],
+         'rate_median': sim / walls['median'], 'sim_per_cpu_s_best': sim / cpus['best']}
+    stepping = None
+    if all(r.get('stepping') for rs in reps for r in rs):
+        stepping = spread([sum(r['stepping'] for r in rs) for rs in reps])
+        steps = sum(r['steps'] for r in reps[0])
+        v.update(stepping=stepping, steps=steps, stepping_rate_best=sim / stepping['best'],
+                 ms_per_step_best=stepping['best'] / steps * 1e3)
+    row = [label, phase, load_text, f'{len(reps)}', f'{walls["best"]:.2f} / {walls["median"]:.2f}',
+           f'{v["rate_best"]:.1f} / {v["rate_median"]:.1f}', f'{v["rate_best"] / COURSE:.1f}',
+           '-' if stepping is None else f'{v["stepping_rate_best"]:.1f}',
+           '-' if stepping is None else f'{v["ms_per_step_best"]:.3f}',
+           f'{v["sim_per_cpu_s_best"]:.1f}']
+    target = TARGETS.get((key, phase))
+    names = {r['algorithm'] for r in runs}
+    algs = '+'.join(a for a in c.ALGORITHMS if a in names) or ', '.join(sorted(names))
+    what = f'{Path(_SCENARIO[0]).name if _SCENARIO else "Table 1"} {algs}'
+    name = (f'./apds demo as a whole ({what}), simulated span / wall (best)' if key == 'demo'
+            else f'{what}, lockstep, {label}: end to end (best)')
+    f = figure(f'{name}, {"idle" if phase == "idle" else "under load"}', v['rate_best'],
+               'x real time', COMMAND, target=f'>= {target:g}x' if target else '',
+               met=v['rate_best'] >= target if target else None, load=loads(runs),
+               readme='performance' if key in IN_README and (phase == 'idle' or key != 'offline')
+               else '',
+               note=f'median {v["rate_median"]:.1f}x, {v["sim_per_cpu_s_best"]:.1f} sim s per '
+                    f'CPU s' + ('' if stepping is None else
+                                f', stepping {v["stepping_rate_best"]:.1f}x'))
+    return v, row, f
+
+
 def main(argv: list[str] | None = None) -> int:
     p = bench_args('speed', __doc__.split('\n\n')[0], argv)
-    p.add_argument('--repeats', type=int, default=3)
+    p.add_argument('--repeats', type=int, default=2)
     p.add_argument('--repeats-slow', type=int, default=1,
-                   help='repeats of the SingleThreadedExecutor configurations (~2.5 min each)')
-    p.add_argument('--no-profile', action='store_true')
+                   help='repeats of the SingleThreadedExecutor configurations (~2 min each)')
+    p.add_argument('--loaded', type=float, default=LOADED,
+                   help=f'then every configuration again with busy loops holding the 1-minute '
+                        f'load near this (default {LOADED:g}; 0: idle only)')
+    p.add_argument('--profile', action='store_true',
+                   help='also sample one in-process run with py-spy (where the time goes)')
+    p.add_argument('--scenario', default='', help=SUPPRESS)
     p.add_argument('--one', nargs=2, metavar=('EXECUTOR', 'ALGORITHM'), help=SUPPRESS)
     p.add_argument('--threads', action='store_true', help=SUPPRESS)
     p.add_argument('--never-idle', action='store_true',
                    help='in-process runs with every lockstep participant acking every step '
                         '(the protocol before idle members; to measure what that saves)')
     p.add_argument('--only', default='',
-                   help='comma-separated configurations to run (offline, events, single, '
-                        'multi-scripts-events, multi-scripts-single, multi-timed-spin-events, '
-                        'demo)')
+                   help=f'comma-separated configurations (default {",".join(DEFAULT_CONFIGS)}; '
+                        'also single, multi-scripts-single, multi-timed-spin-events, profile)')
     args = p.parse_args(argv)
+    if not (1 <= args.repeats <= 20 and 0 <= args.loaded <= 64):
+        p.error('--repeats 1..20, --loaded 0..64')
+    if args.scenario or args.quick:
+        _SCENARIO.append(args.scenario or QUICK_SCENARIO)
     ensure_domain()
     if args.never_idle:
         _NEVER_IDLE.append(True)
@@ -376,145 +494,62 @@ def main(argv: list[str] | None = None) -> int:
         print(RESULT + json.dumps(r), flush=True)
         return 0
     repeats = 1 if args.quick else args.repeats
-    slow = 0 if args.quick else args.repeats_slow
     algorithms = (c.FCFS,) if args.quick else c.ALGORITHMS
-    configs = {
-        'offline': ('no ROS (run_offline): the ceiling', repeats, offline),
-        'events': ('one process, EventsExecutor', repeats,
-                   lambda a: isolated(a, 'events')),
-        'single': ('one process, SingleThreadedExecutor', slow,
-                   lambda a: isolated(a, 'single')),
-        'multi-scripts-events': ('process per node, console scripts, EventsExecutor (default)',
-                                 repeats, lambda a: multi(a, 'scripts', 'events', 120.0)),
-        'multi-scripts-single': ('process per node, console scripts, SingleThreadedExecutor',
-                                 slow, lambda a: multi(a, 'scripts', 'single', 120.0)),
-        'multi-timed-spin-events': ('process per node, EventsExecutor, run_node spin fixed',
-                                    repeats, lambda a: multi(a, 'timed-spin', 'events', 120.0)),
-    }
-    only = {x.strip() for x in args.only.split(',') if x.strip()}
-    results: dict[str, dict] = {}
-    for key, (label, n, fn) in configs.items():
-        if (only and key not in only) or n == 0:
-            continue
-        per_alg = {}
-        for alg in algorithms:
-            runs, failure = [], None
-            for i in range(n):
-                try:
-                    r = fn(alg)
-                except (RuntimeError, TimeoutError) as exc:
-                    failure = f'{type(exc).__name__}: {str(exc).splitlines()[0]}'
-                    failure = failure.split('; the simulator')[0]
-                    if key == 'multi-scripts-events':
-                        failure += (' (if run_node calls EventsExecutor.spin(), which fires no '
-                                    'timer on rclpy 7.1: docs/performance.md)')
-                    print(f'  {key} {alg}: {failure}', flush=True)
-                    break
-                runs.append(r)
-                print(f'  {key:<24} {alg:<4} run {i + 1}/{n}: end to end {r["wall"]:7.2f} s '
-                      f'({rate(r["sim_time"], r["wall"]):6.1f}x), stepping '
-                      f'{fmt(r["stepping"], 2)} s ({fmt(rate(r["sim_time"], r["stepping"]))}x)'
-                      f' [load {os.getloadavg()[0]:.1f}]', flush=True)
-            per_alg[alg] = {'runs': runs, 'failure': failure}
-        results[key] = {'label': label, 'algorithms': per_alg}
-
-    demo_runs = []
-    if not only or 'demo' in only:
-        for i in range(repeats):
-            try:
-                d = demo()
-            except RuntimeError as exc:
-                print(f'  demo: {exc}', flush=True)
-                break
-            demo_runs.append(d)
-            print(f'  demo run {i + 1}/{repeats}: {d["wall"]:.1f} s wall for {d["sim_time"]:.1f} '
-                  f'sim s ({d["sim_time"] / d["wall"]:.1f}x) [load {os.getloadavg()[0]:.1f}]',
+    configs = configurations(repeats, 0 if args.quick else args.repeats_slow)
+    only = [x.strip() for x in args.only.split(',') if x.strip()]
+    unknown = [x for x in only if x not in configs and x != 'profile']
+    if unknown:
+        p.error(f'--only: unknown configuration(s) {", ".join(unknown)}')
+    keys = [k for k in configs if k in (only or DEFAULT_CONFIGS)]
+    phases = [('idle', 0.0, keys)]
+    if args.loaded > 0:
+        phases.append(('loaded', args.loaded,
+                       [k for k in keys if k in QUICK_LOADED] if args.quick else keys))
+    runs: list[dict] = []
+    for phase, target, phase_keys in phases:
+        if phase_keys:
+            print(f'  {phase}: {", ".join(phase_keys)}'
+                  + (f' (busy loops for a 1-minute load near {target:g})' if target else ''),
                   flush=True)
+        with under_load(target if phase_keys else 0.0, settle_s=0.0 if args.quick else 150.0):
+            measure_phase(phase, configs, phase_keys, algorithms, runs)
+    planned = sum(configs[k][1] * (1 if k == 'demo' else len(algorithms))
+                  for _, _, ks in phases for k in ks)
+    require_samples('runs with steps (see the failures above)',
+                    sum(bool(r.get('steps', r['sim_time'])) for r in runs), planned)
 
-    # Summaries: per configuration, the rate over both algorithms (sum of sim time / sum of
-    # wall, best and median over the repeats), stepping likewise, and ms per step.
     figures, rows, summary = [], [], {}
-    ceiling = None
-    for key, entry in results.items():
-        algs = entry['algorithms']
-        if any(a['failure'] or not a['runs'] for a in algs.values()):
-            why = next((a['failure'] for a in algs.values() if a['failure']), 'no runs')
-            rows.append([entry['label'], '-', '-', '-', '-', '-', '-', '-', why])
-            summary[key] = {'failure': why}
-            continue
-        n = min(len(a['runs']) for a in algs.values())
-        sim = sum(a['runs'][0]['sim_time'] for a in algs.values())
-        steps = sum(a['runs'][0]['steps'] for a in algs.values())
-        walls = [sum(a['runs'][i]['wall'] for a in algs.values()) for i in range(n)]
-        stepping = [sum(a['runs'][i]['stepping'] for a in algs.values()) for i in range(n)]
-        cpus = [sum(a['runs'][i]['cpu'] for a in algs.values()) for i in range(n)]
-        w, s, cpu = spread(walls), spread(stepping), spread(cpus)
-        summary[key] = {'sim_time': sim, 'steps': steps, 'wall': w, 'stepping': s, 'cpu': cpu,
-                        'sim_per_cpu_s_best': sim / cpu['best'],
-                        'rate_best': sim / w['best'], 'rate_median': sim / w['median'],
-                        'stepping_rate_best': sim / s['best'],
-                        'stepping_rate_median': sim / s['median'],
-                        'ms_per_step_best': s['best'] / steps * 1e3}
-        if key == 'offline':
-            ceiling = summary[key]
-        v = summary[key]
-        rows.append([entry['label'], f'{n}', f'{w["best"]:.2f} / {w["median"]:.2f}',
-                     f'{v["rate_best"]:.1f} / {v["rate_median"]:.1f}',
-                     f'{v["rate_best"] / COURSE:.1f}',
-                     f'{v["stepping_rate_best"]:.1f} / {v["stepping_rate_median"]:.1f}',
-                     f'{v["ms_per_step_best"]:.3f}', f'{v["sim_per_cpu_s_best"]:.1f}',
-                     '-' if ceiling is None or key == 'offline' else
-                     f'{ceiling["stepping_rate_best"] / v["stepping_rate_best"]:.1f}x slower'])
-        target = {'events': TARGET_IN_PROCESS, 'single': TARGET_IN_PROCESS,
-                  'multi-scripts-events': TARGET_MULTI, 'multi-scripts-single': TARGET_MULTI,
-                  'multi-timed-spin-events': TARGET_MULTI}.get(key)
-        figures.append(figure(f'Table 1 FCFS+EDF, {entry["label"]}: end to end (best)',
-                              v['rate_best'], 'x real time', COMMAND,
-                              target=f'>= {target:g}x' if target else '',
-                              met=(v['rate_best'] >= target) if target else None,
-                              note=f'median {v["rate_median"]:.1f}x; stepping only '
-                                   f'{v["stepping_rate_best"]:.1f}x'))
-    for key in ('multi-scripts-events',):
-        if key in summary and 'failure' in summary[key]:
-            figures.append(figure(f'Table 1, {results[key]["label"]}', None, '', COMMAND,
-                                  target=f'>= {TARGET_MULTI:g}x', met=False,
-                                  note=summary[key]['failure']))
-    if demo_runs:
-        dw = spread([d['wall'] for d in demo_runs])
-        sim = demo_runs[0]['sim_time']
-        summary['demo'] = {'sim_time': sim, 'wall': dw, 'rate_best': sim / dw['best'],
-                           'rate_median': sim / dw['median'],
-                           'run_walls': [d['run_walls'] for d in demo_runs]}
-        rows.append(['./apds demo (both runs + report, subprocess)', f'{len(demo_runs)}',
-                     f'{dw["best"]:.2f} / {dw["median"]:.2f}',
-                     f'{sim / dw["best"]:.1f} / {sim / dw["median"]:.1f}',
-                     f'{sim / dw["best"] / COURSE:.1f}', '-', '-',
-                     f'{sim / min(d["cpu"] for d in demo_runs):.1f}', '-'])
-        figures.append(figure('./apds demo: simulated span / wall (best)', sim / dw['best'],
-                              'x real time', COMMAND, target=f'>= {TARGET_DEMO:g}x',
-                              met=sim / dw['best'] >= TARGET_DEMO,
-                              note=f'{sim:.1f} sim s; median {sim / dw["median"]:.1f}x'))
+    for phase, _, phase_keys in phases:
+        for key in phase_keys:
+            mine = [r for r in runs if r['phase'] == phase and r['config'] == key]
+            ls = loads(mine)
+            v, row, f = summarise(phase, key, configs[key][0], mine,
+                                  f'{min(ls):.1f}-{max(ls):.1f}')
+            summary[f'{phase} {key}'] = v
+            rows.append(row)
+            figures.append(f)
 
     profile = None
-    if not args.quick and not args.no_profile and (not only or 'profile' in only):
+    if args.profile or 'profile' in only:
         py_spy = shutil.which('py-spy')
         profile = profile_py_spy(py_spy) if py_spy else profile_cprofile()
         threads = isolated('FCFS', 'events', with_threads=True)
         profile['thread_cpu_s'] = threads['thread_cpu']
         profile['unprofiled_run'] = {k: threads[k] for k in ('wall', 'stepping', 'steps')}
         profile['messages'] = threads.get('messages')
-    md = ['## Speed: Table 1 (FCFS + EDF) in lockstep mode\n',
-          f'Repeats per configuration in the second column: best / median. `{COMMAND}`.\n',
-          markdown_table(('bring-up', 'runs', 'end to end s', 'x real time', 'x course 2x',
-                          'stepping x real time', 'ms per step (best)', 'sim s per CPU s',
-                          'vs no ROS (stepping)'),
-                         rows)]
+    what = 'Table 1 (FCFS + EDF)' if not _SCENARIO else f'{_SCENARIO[0]} (FCFS)'
+    md = [f'## Speed: {what} in lockstep mode, idle and under load\n',
+          f'Runs per configuration in the fourth column: best / median; `{COMMAND}`.\n',
+          markdown_table(('bring-up', 'phase', '1-min load', 'runs', 'end to end s',
+                          'x real time', 'x course 2x', 'stepping x real time',
+                          'ms per step (best)', 'sim s per CPU s'), rows)]
     if profile is not None:
         md.append(profile_table(profile))
     md.append(figures_table(figures))
-    write_result(args.out, 'speed', {'command': COMMAND, 'figures': figures, 'summary': summary,
-                                     'configurations': results, 'demo': demo_runs,
-                                     'profile': profile}, '\n'.join(md))
+    write_result(args.out, 'speed', {'figures': figures, 'summary': summary, 'runs': runs,
+                                     'scenario': ''.join(_SCENARIO) or 'Table 1',
+                                     'loaded_target': args.loaded, 'profile': profile},
+                 '\n'.join(md))
     return 0
 
 

@@ -16,7 +16,8 @@ Starts: the unperturbed one, then --starts seeded ones with the position moved u
 +-3 ft across the track and along it, and the heading turned up to +-3 degrees.
 
 Table 1: run_offline (byte-identical to the ROS graph in lockstep) under FCFS and EDF with
-each controller.
+each controller. --quick: the nominal start only, Table 1 under FCFS only and not with the
+'run' clock.
 
     python bench/bench_tracking.py [--starts 20] [--seed 1] [--out out/bench] [--quick]
 """
@@ -38,7 +39,10 @@ from apds_ros2.tools.bench import (
     figure,
     figures_table,
     fmt,
+    load_now,
     markdown_table,
+    measured,
+    require_samples,
     write_result,
 )
 from apds_ros2.track.geometry import default_track
@@ -104,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--starts', type=int, default=20, help='perturbed starts per direction')
     p.add_argument('--seed', type=int, default=1)
     args = p.parse_args(argv)
-    n_starts = 4 if args.quick else args.starts
+    n_starts = 0 if args.quick else args.starts
+    algorithms = (c.FCFS,) if args.quick else c.ALGORITHMS
+    every: list[dict] = []        # every lap and every Table 1 run, raw
     track = default_track()
     limit = track.length / c.STRAIGHT_SPEED_FTPS
     half = track.half_width
@@ -115,11 +121,17 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     for name in CONTROLLERS:
         for direction, reverse in (('ccw', False), ('cw', True)):
-            runs = [lap(name, pose, cap) for pose in starts(n_starts, args.seed, reverse)]
+            runs = []
+            for i, pose in enumerate(starts(n_starts, args.seed, reverse)):
+                started_load = load_now()
+                runs.append(lap(name, pose, cap))
+                every.append(measured({'kind': 'lap', 'controller': name,
+                                       'direction': direction, 'start': i, 'pose': pose,
+                                       **runs[-1]}, started_load))
             times = [r['lap_s'] for r in runs if r['lap_s'] is not None]
             worst_e = max(r['max_abs_e'] for r in runs)
             beyond = sum(r['time_beyond_half_width'] > 0 for r in runs)
-            entry = {'runs': runs, 'closed': len(times), 'starts': len(runs),
+            entry = {'closed': len(times), 'starts': len(runs),
                      'nominal_lap_s': runs[0]['lap_s'], 'max_abs_e_ft': worst_e,
                      'lap_s': {'min': min(times, default=None),
                                'median': statistics.median(times) if times else None,
@@ -136,22 +148,28 @@ def main(argv: list[str] | None = None) -> int:
                   f'{fmt(entry["lap_s"]["median"])} s, worst {fmt(worst_lap)} s, max |e| '
                   f'{worst_e:.2f} ft ({time.monotonic() - started:.0f} s)', flush=True)
             is_tracker = name == 'tracker'
+            shown = 'performance' if name in ('tracker', 'spec, turn clock state') else ''
             figures.append(figure(
-                f'{name}, {direction}: worst lap / limit', ratio, 'x', COMMAND,
+                f'{name} controller, {direction}: worst lap / limit', ratio, 'x', COMMAND,
                 target=f'<= {TRACKER_LAP_TARGET}' if is_tracker else '',
                 met=(ratio is not None and ratio <= TRACKER_LAP_TARGET) if is_tracker else None,
-                note=f'limit {limit:.1f} s'))
+                note=f'{len(times)} of {len(runs)} laps closed; limit {limit:.1f} s',
+                readme=shown))
             figures.append(figure(
-                f'{name}, {direction}: max |e| over {len(runs)} starts', worst_e, 'ft', COMMAND,
-                target=f'< half-width {half:.1f} ft' if is_tracker else '',
-                met=worst_e < half if is_tracker else None))
+                f'{name} controller, {direction}: max |e| over {len(runs)} starts', worst_e,
+                'ft', COMMAND, target=f'< half-width {half:.1f} ft' if is_tracker else '',
+                met=worst_e < half if is_tracker else None, readme=shown))
 
     table1 = {}
     t1_rows = []
     for name, (kind, clock) in CONTROLLERS.items():
-        for alg in c.ALGORITHMS:
+        if args.quick and clock == 'run':
+            continue                # far off the track: ~20 CPU s per run
+        for alg in algorithms:
+            started_load = load_now()
             r = run_offline(OfflineOptions(algorithm=alg, controller=kind,
                                            agv=machine.AgvParams(turn_clock=clock)))
+            require_samples(f'steps in the Table 1 {alg} run with {name}', r['steps'], 1)
             d = r['displacement']
             table1[f'{name} {alg}'] = {
                 k: r[k] for k in ('makespan', 'max_lateness', 'latest_drop_off', 'complete',
@@ -159,14 +177,18 @@ def main(argv: list[str] | None = None) -> int:
                 'max_abs_e': d['max_abs'], 'time_beyond_half_width': d['time_beyond_half_width'],
                 'off_track_events': d['off_track_events']}
             t = table1[f'{name} {alg}']
+            every.append(measured({'kind': 'table1', 'controller': name, 'algorithm': alg,
+                                   'steps': r['steps'], **t}, started_load))
             t1_rows.append([name, alg, f'{t["delivered"]}/{t["requested"]}', fmt(t['makespan']),
                             fmt(t['max_lateness']), fmt(t['max_abs_e'], 2),
                             fmt(t['time_beyond_half_width']), t['off_track_events']])
-    for alg in c.ALGORITHMS:
+    planned = len(CONTROLLERS) * 2 * (n_starts + 1)
+    require_samples('laps', sum(r['kind'] == 'lap' for r in every), planned)
+    for alg in algorithms:
         spec, trk = table1[f'spec, turn clock state {alg}'], table1[f'tracker {alg}']
         if spec['makespan'] and trk['makespan']:
             figures.append(figure(f'Table 1 {alg}: makespan, tracker / spec', trk['makespan']
-                                  / spec['makespan'], 'x', COMMAND,
+                                  / spec['makespan'], 'x', COMMAND, readme='performance',
                                   note=f'{trk["makespan"]:.1f} s against {spec["makespan"]:.1f} s'))
         figures.append(figure(f'Table 1 {alg}: max lateness with the tracker',
                               trk['max_lateness'], 's', COMMAND,
@@ -184,9 +206,9 @@ def main(argv: list[str] | None = None) -> int:
                             'max abs(e) ft', 's beyond half-width', 'off-track events'), t1_rows)
           + '\n' + figures_table(figures, 2))
     write_result(args.out, 'tracking', {
-        'command': COMMAND, 'figures': figures, 'limit_s': limit, 'half_width_ft': half,
+        'figures': figures, 'limit_s': limit, 'half_width_ft': half,
         'track_length_ft': track.length, 'starts_per_direction': n_starts + 1,
-        'laps': laps, 'table1': table1}, md)
+        'laps': laps, 'table1': table1, 'runs': every}, md)
     return 0
 
 
