@@ -16,9 +16,7 @@ driver's side of DDS, per executor (each run a process of its own):
 from __future__ import annotations
 
 import itertools
-import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,11 +35,12 @@ from apds_ros2.ecs.scenario import SCENARIO_DIR
 from apds_ros2.node_support import make_executor
 from apds_ros2.qos import qos_for
 from apds_ros2.tools.bench import (
-    ROOT,
     bench_args,
+    child_run,
     ensure_domain,
     figure,
     figures_table,
+    hand_back,
     load_now,
     loads,
     measured,
@@ -56,7 +55,6 @@ from kit.synthetic import write_course_like_track
 
 SCENARIO = SCENARIO_DIR / 'drive_60s.yaml'
 COMMAND = './apds bench realtime'
-RESULT = 'BENCH_RESULT '
 
 
 class TrivialDriver(Node):
@@ -139,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error('--factor 0.1..100 and --sim-seconds 1..600')
     span = 10.0 if args.quick else args.sim_seconds
     if args.one:
-        print(RESULT + json.dumps(one(args.one, args.factor, span)), flush=True)
+        hand_back(one(args.one, args.factor, span))
         return 0
     ensure_domain()
     executors = ([args.executor] if args.executor else
@@ -148,13 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     nominal = c.CONTROL_PERIOD_S / args.factor * 1e3
     for executor in executors:
         started = load_now()
-        proc = subprocess.run([sys.executable, __file__, '--one', executor, '--factor',
-                               str(args.factor), '--sim-seconds', str(span)],
-                              cwd=ROOT, capture_output=True, text=True)
-        line = next((x for x in reversed(proc.stdout.splitlines()) if x.startswith(RESULT)), '')
-        r = json.loads(line[len(RESULT):]) if line else {'executor': executor, 'periods': 0}
-        r['returncode'] = proc.returncode
-        require_samples(f'step periods ({executor} executor; exit {proc.returncode})',
+        r, returncode, _ = child_run([sys.executable, __file__, '--one', executor, '--factor',
+                                      str(args.factor), '--sim-seconds', str(span)])
+        r = (r or {'executor': executor, 'periods': 0}) | {'returncode': returncode}
+        require_samples(f'step periods ({executor} executor; exit {returncode})',
                         r['periods'], int(0.8 * span / c.CONTROL_PERIOD_S))
         runs.append(measured(r, started))
         pm = r['period_ms']

@@ -56,10 +56,12 @@ from apds_ros2.ecs.scenario import SCENARIO_DIR
 from apds_ros2.tools.bench import (
     ROOT,
     bench_args,
+    child_run,
     ensure_domain,
     figure,
     figures_table,
     fmt,
+    hand_back,
     load_now,
     loads,
     markdown_table,
@@ -191,14 +193,12 @@ def isolated(algorithm: str, executor: str, with_threads: bool = False) -> dict:
     cmd += ['--threads'] if with_threads else []
     cmd += ['--never-idle'] if _NEVER_IDLE else []
     cmd += ['--scenario', *_SCENARIO] if _SCENARIO else []
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    for line in reversed(proc.stdout.splitlines()):
-        if line.startswith(RESULT):
-            return json.loads(line[len(RESULT):])
-    raise RuntimeError(f'in-process run exited {proc.returncode}: {proc.stderr[-1500:]}')
+    run, returncode, stderr = child_run(cmd)
+    if run is None:
+        raise RuntimeError(f'in-process run exited {returncode}: {stderr}')
+    return run
 
 
-RESULT = 'BENCH_RESULT '
 _NEVER_IDLE: list[bool] = []     # --never-idle given
 _SCENARIO: list[str] = []        # --quick or --scenario: [its path]; [] = Table 1
 
@@ -421,8 +421,8 @@ def measure_phase(phase: str, configs: dict, keys: Sequence[str], algorithms: Se
                       f'[load {load_now():.1f}]', flush=True)
 
 
-def summarise(phase: str, key: str, label: str, runs: list[dict], load_text: str) -> tuple[
-        dict, list, dict]:
+def summarise(phase: str, key: str, label: str, runs: list[dict], load_text: str,
+              held: float) -> tuple[dict, list, dict]:
     """One configuration in one phase: its summary, its table row and its figure."""
     by_rep: dict[int, list[dict]] = collections.defaultdict(list)
     for r in runs:
@@ -450,7 +450,8 @@ def summarise(phase: str, key: str, label: str, runs: list[dict], load_text: str
     what = f'{Path(_SCENARIO[0]).name if _SCENARIO else "Table 1"} {algs}'
     name = (f'./apds demo as a whole ({what}), simulated span / wall (best)' if key == 'demo'
             else f'{what}, lockstep, {label}: end to end (best)')
-    f = figure(f'{name}, {"idle" if phase == "idle" else "under load"}', v['rate_best'],
+    f = figure(f'{name}, {f"load held near {held:g}" if held else "no load added"}',
+               v['rate_best'],
                'x real time', COMMAND, target=f'>= {target:g}x' if target else '',
                met=v['rate_best'] >= target if target else None, load=loads(runs),
                readme='performance' if key in IN_README and (phase == 'idle' or key != 'offline')
@@ -491,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
         never_idle()
     if args.one:
         r = in_process(args.one[1], args.one[0], with_threads=args.threads)
-        print(RESULT + json.dumps(r), flush=True)
+        hand_back(r)
         return 0
     repeats = 1 if args.quick else args.repeats
     algorithms = (c.FCFS,) if args.quick else c.ALGORITHMS
@@ -519,12 +520,12 @@ def main(argv: list[str] | None = None) -> int:
                     sum(bool(r.get('steps', r['sim_time'])) for r in runs), planned)
 
     figures, rows, summary = [], [], {}
-    for phase, _, phase_keys in phases:
+    for phase, held, phase_keys in phases:
         for key in phase_keys:
             mine = [r for r in runs if r['phase'] == phase and r['config'] == key]
             ls = loads(mine)
             v, row, f = summarise(phase, key, configs[key][0], mine,
-                                  f'{min(ls):.1f}-{max(ls):.1f}')
+                                  f'{min(ls):.1f}-{max(ls):.1f}', held)
             summary[f'{phase} {key}'] = v
             rows.append(row)
             figures.append(f)

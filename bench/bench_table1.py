@@ -65,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
           + figures_table(figures))
     run = measured({'returncode': returncode, 'output_tail': output[-16:]}, started)
     write_result(args.out, 'table1',
-                 {'figures': figures, 'results': by_alg, 'demo': ['./apds', *DEMO],
+                 {'figures': figures, 'results': by_alg, 'algorithms': list(by_alg),
+                  'demo': ['./apds', *DEMO],
                   'runs': [run]}, md)
     return 0
 

@@ -158,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
             figures.append(figure(
                 f'{name} controller, {direction}: max |e| over {len(runs)} starts', worst_e,
                 'ft', COMMAND, target=f'< half-width {half:.1f} ft' if is_tracker else '',
-                met=worst_e < half if is_tracker else None, readme=shown))
+                met=worst_e < half if is_tracker else None,
+                readme='performance' if is_tracker else ''))
 
     table1 = {}
     t1_rows = []
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                                   note=f'{trk["makespan"]:.1f} s against {spec["makespan"]:.1f} s'))
         figures.append(figure(f'Table 1 {alg}: max lateness with the tracker',
                               trk['max_lateness'], 's', COMMAND,
-                              note=f'spec: {spec["max_lateness"]} s'))
+                              note=f'spec: {fmt(spec["max_lateness"])} s'))
 
     md = (f'## Tracking: one lap of the course track ({track.length:.0f} ft, half-width '
           f'{half:.1f} ft; limit {limit:.1f} s at 30 ft/s)\n\n'

@@ -269,6 +269,22 @@ def write_result(out: str | Path, name: str, result: dict[str, Any], markdown: s
     print(markdown, flush=True)
 
 
+RESULT = 'BENCH_RESULT '           # the line on which a benchmark's child hands back its run
+
+
+def hand_back(run: dict[str, Any]) -> None:
+    """In a benchmark's child process: give the parent this run (``child_run``)."""
+    print(RESULT + json.dumps(run), flush=True)
+
+
+def child_run(argv: Sequence[str]) -> tuple[dict[str, Any] | None, int, str]:
+    """Run a benchmark's child process (a fresh process, as ./apds run is): the run it
+    handed back (None if none), its exit status and the tail of its stderr."""
+    proc = subprocess.run(list(argv), cwd=ROOT, capture_output=True, text=True)
+    line = next((x for x in reversed(proc.stdout.splitlines()) if x.startswith(RESULT)), '')
+    return (json.loads(line[len(RESULT):]) if line else None), proc.returncode, proc.stderr[-1500:]
+
+
 def bench_args(name: str, description: str, argv: Sequence[str] | None) -> argparse.ArgumentParser:
     """The options every bench script takes (its own are added by the caller)."""
     p = argparse.ArgumentParser(prog=f'python bench/{BENCHES[name][0]}', description=description)

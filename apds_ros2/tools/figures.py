@@ -61,7 +61,7 @@ def number(value: Any) -> str:
     if isinstance(value, int):
         return f'{value:,}'
     magnitude = abs(value)
-    digits = 0 if magnitude >= 100 else 1 if magnitude >= 10 else 2 if magnitude >= 1 else 3
+    digits = 0 if magnitude >= 1000 else 1 if magnitude >= 10 else 2 if magnitude >= 1 else 3
     return f'{value:,.{digits}f}'
 
 
@@ -137,7 +137,9 @@ def render(spec: str, results: Results) -> str:
     kind, *names = spec.split()
     if kind == 'table1':
         from apds_ros2.report.table import markdown
-        return markdown(need(results, 'table1', spec)['results'])
+        result = need(results, 'table1', spec)
+        by_alg = result['results']          # in the demo's order (the file's keys are sorted)
+        return markdown({alg: by_alg[alg] for alg in result.get('algorithms', by_alg)})
     if kind == 'all':
         return '\n'.join(section(name, results[name]) for name in BENCHES if name in results)
     if kind in ('bench', 'details'):

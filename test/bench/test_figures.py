@@ -28,12 +28,23 @@ def test_documents_are_generated_from_the_results(doc: str, results: dict) -> No
         f'{doc} differs from {RESULTS_DIR}/: ./apds bench --readme')
 
 
+def figure_rows(text: str) -> list[str]:
+    """The rows of every generated figure table (not the benchmarks' own tables)."""
+    rows, inside = [], False
+    for m in figures.BLOCK.finditer(text):
+        for line in m.group('body').splitlines():
+            if line.startswith('| figure | measured |'):
+                inside = True
+            elif not line.startswith('|'):
+                inside = False
+            elif inside and not line.startswith('|---'):
+                rows.append(line)
+    return rows
+
+
 @pytest.mark.parametrize('doc', figures.DOCUMENTS)
 def test_every_figure_row_names_its_command(doc: str) -> None:
-    text = (ROOT / doc).read_text()
-    rows = [line for m in figures.BLOCK.finditer(text) for line in m.group('body').splitlines()
-            if line.startswith('| ') and not line.startswith(('| figure ', '|---'))
-            and m.group('spec').split()[0] not in ('table1', 'details')]
+    rows = figure_rows((ROOT / doc).read_text())
     assert rows
     for row in rows:
         assert re.search(r'\| `[^`]+` \|$', row), row
