@@ -444,7 +444,7 @@ def summarise(phase: str, key: str, label: str, runs: list[dict], load_text: str
            '-' if stepping is None else f'{v["stepping_rate_best"]:.1f}',
            '-' if stepping is None else f'{v["ms_per_step_best"]:.3f}',
            f'{v["sim_per_cpu_s_best"]:.1f}']
-    target = TARGETS.get((key, phase))
+    target = None if _SCENARIO else TARGETS.get((key, phase))    # Table 1's targets
     names = {r['algorithm'] for r in runs}
     algs = '+'.join(a for a in c.ALGORITHMS if a in names) or ', '.join(sorted(names))
     what = f'{Path(_SCENARIO[0]).name if _SCENARIO else "Table 1"} {algs}'

@@ -37,6 +37,8 @@ from apds_ros2.tools.bench import BENCHES, RESULTS_DIR, ROOT
 DOCUMENTS = ('README.md', 'docs/performance.md')
 BLOCK = re.compile(r'(<!-- figures:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /figures -->)',
                    re.S)
+# README's order: what a user asks first (how fast, how prompt), then the rest.
+README_ORDER = ('speed', 'latency', 'tracking', 'scheduler', 'resources', 'shim', 'realtime')
 FIGURES_HEADER = '| figure | value | target | met | command |'   # bench.figures_table's
 Results = Mapping[str, Mapping[str, Any]]
 
@@ -50,6 +52,10 @@ def load_results(folder: Path) -> dict[str, dict[str, Any]]:
     files = {p.stem: p for p in sorted(folder.glob('*.json'))}
     order = [n for n in BENCHES if n in files] + [n for n in files if n not in BENCHES]
     return {n: json.loads(files[n].read_text()) for n in order}
+
+
+def rank(name: str) -> tuple[int, str]:
+    return (README_ORDER.index(name) if name in README_ORDER else len(README_ORDER), name)
 
 
 def number(value: Any) -> str:
@@ -153,7 +159,7 @@ def render(spec: str, results: Results) -> str:
     for name in names:
         need(results, name, spec)
     rows = []
-    for name, result in results.items():
+    for name, result in sorted(results.items(), key=lambda kv: rank(kv[0])):
         chosen = [f for f in result['figures'] if f.get('readme') == kind]
         if name in names and not any(f.get('readme') for f in result['figures']):
             chosen = list(result['figures'])
