@@ -382,9 +382,9 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds bench') -> int:
     p.add_argument('--load', type=float, default=0.0, metavar='L',
                    help='hold the 1-minute load near L with busy loops while they run')
     p.add_argument('--readme', action='store_true',
-                   help=f"write README's and docs/performance.md's tables from {RESULTS_DIR} "
-                        '(with --check: only say whether they agree)')
-    p.add_argument('--check', action='store_true', help=argparse.SUPPRESS)
+                   help=f"write README's and docs/performance.md's tables from {RESULTS_DIR}")
+    p.add_argument('--check', action='store_true',
+                   help='only say whether those tables agree with the results (exit 1 if not)')
     args = p.parse_args(list(argv or []))
     if args.readme or args.check:
         from apds_ros2.tools import figures
