@@ -52,9 +52,10 @@ from apds_ros2.tools.bench import (
     bench_args,
     ensure_domain,
     figure,
-    figures_table,
     fmt,
+    load_now,
     markdown_table,
+    measured,
     percentile,
     write_result,
 )
@@ -73,10 +74,11 @@ class NotRecordedError(Exception):
 
 
 # --- the checks and the analysis (pure: test/bench/test_latency_analysis.py) -------------------
-def require_samples(what: str, got: int, expected: float, share: float = REQUIRED_SHARE) -> None:
+def require_share(what: str, got: int, expected: float, share: float = REQUIRED_SHARE) -> None:
     """Raise NotRecordedError unless ``got`` is at least ``share`` of ``expected`` (and not 0).
 
-    Local: the shared check of apds_ros2/tools/bench.py is not on this branch yet."""
+    Stricter than the frame's ``require_samples`` (a count's floor): the floor here follows
+    from the run's span, and the analysis is tested apart from any run."""
     if got == 0 or got < share * expected:
         raise NotRecordedError(f'recorded {got} {what}, expected about {expected:.0f} '
                                f'(at least {share:.0%})')
@@ -143,12 +145,12 @@ def analyse(trace_sim: dict[str, list[tuple]], trace_agv: dict[str, list[tuple]]
     expected = (end - first_t) / step
     window = [k for k in range(k0, k_end) if k in samples]
     in_window = sum(k0 <= round(r[2] / step) < k_end for r in reactions)
-    require_samples('/displacement samples', len(window), expected)
-    require_samples('AGV reactions', in_window, expected)
-    require_samples('samples over the run (the AGV active late)', len(window),
+    require_share('/displacement samples', len(window), expected)
+    require_share('AGV reactions', in_window, expected)
+    require_share('samples over the run (the AGV active late)', len(window),
                     end / step, share=0.5)
     answered, stale, unmatched = _answering(samples, reactions, step)
-    require_samples('reactions matched to their samples', len(reactions) - unmatched,
+    require_share('reactions matched to their samples', len(reactions) - unmatched,
                     len(reactions))
     latency, sending, late, unanswered, parts = [], [], [], [], []
     for k in window:
@@ -230,34 +232,28 @@ def _per_process(options: dict[str, Any]) -> dict[str, Any]:
 
 
 # --- the report -------------------------------------------------------------------------------
-def performance(f: dict[str, Any]) -> dict[str, Any]:
-    """A figure for docs/performance.md (figure()'s readme keyword, where the shared module
-    has it)."""
-    return {**f, 'readme': 'performance'}
-
-
 def figures_of(r: dict[str, Any], command: str) -> list[dict[str, Any]]:
     a, where = r['analysis'], BRINGUPS[r['bringup']]
     lat, snd = a['latency_ms'], a['latency_sending_ms']
     note = (f"{a['samples']} samples over {r['sim_s']:.1f} sim s, {r['wall_s']:.1f} wall s; "
             f"control period {a['control_period_ms']:g} ms")
     p99_met = lat['p99'] is not None and lat['p99'] <= TARGET_P99_MS
-    return [performance(f) for f in (
-        figure(f'sample -> command p50, {where}', lat['p50'], 'ms', command, note=note),
+    ours = {'readme': 'performance', 'load': r['load_1min']}
+    return [
+        figure(f'sample -> command p50, {where}', lat['p50'], 'ms', command, note=note, **ours),
         figure(f'sample -> command p99, {where}', lat['p99'], 'ms', command,
-               target=f'<= {TARGET_P99_MS:g} ms', met=p99_met),
+               target=f'<= {TARGET_P99_MS:g} ms', met=p99_met, **ours),
         figure(f'sample -> command max, {where}', lat['max'], 'ms', command,
                target=f'<= {TARGET_MAX_MS:g} ms',
-               met=lat['max'] is not None and lat['max'] <= TARGET_MAX_MS),
+               met=lat['max'] is not None and lat['max'] <= TARGET_MAX_MS, **ours),
         figure(f'missed control periods, {where}', a['missed'], f"of {a['samples']}", command,
                target='0', met=a['missed'] == 0,
-               note=f"{a['missed_late']} late, {a['missed_unanswered']} never answered"),
+               note=f"{a['missed_late']} late, {a['missed_unanswered']} never answered", **ours),
         figure(f'sample -> command p99, reactions that sent one, {where}', snd['p99'], 'ms',
-               command, note=f"{snd['n']} samples, max {fmt(snd['max'], 3)} ms"))]
+               command, note=f"{snd['n']} samples, max {fmt(snd['max'], 3)} ms", **ours)]
 
 
-def markdown(runs: list[dict[str, Any]], figures: list[dict[str, Any]], command: str,
-             rtf: float) -> str:
+def markdown(runs: list[dict[str, Any]], command: str, rtf: float) -> str:
     rows = []
     for r in runs:
         a = r['analysis']
@@ -273,8 +269,7 @@ def markdown(runs: list[dict[str, Any]], figures: list[dict[str, Any]], command:
             + markdown_table(('bring-up', 'samples', 'p50 ms', 'p99 ms', 'max ms', 'missed',
                               'sent a command: n: p99 / max ms',
                               'p99 ms: to reaction start / reaction',
-                              'sim step period p99 / max ms'), rows)
-            + '\n' + figures_table(figures, 3))
+                              'sim step period p99 / max ms'), rows))
 
 
 def _measuring(argv: list[str]) -> list[str]:
@@ -312,14 +307,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f'  {BRINGUPS[bringup]}: realtime x{args.rtf:g}, {args.executor} executor, '
                   f'Table 1 FCFS {f"first {sim_seconds:g} s" if sim_seconds else "to its end"}',
                   flush=True)
-            runs.append(run(bringup, sim_seconds, args.rtf, args.executor, args.traces))
+            started = load_now()
+            runs.append(measured(run(bringup, sim_seconds, args.rtf, args.executor,
+                                     args.traces), started))
     except (NotRecordedError, TimeoutError, RuntimeError) as exc:   # RuntimeError: MultiprocError
         print(f'bench_latency: {BRINGUPS[bringup]}: {exc}', file=sys.stderr)
         return 1
     figures = [f for r in runs for f in figures_of(r, command)]
     write_result(args.out, 'latency', {'command': command, 'figures': figures, 'runs': runs,
                                        'rtf': args.rtf, 'executor': args.executor},
-                 markdown(runs, figures, command, args.rtf))
+                 markdown(runs, command, args.rtf))
     return 0
 
 
