@@ -1,26 +1,32 @@
 """Soak the APDS with random packages and audit the package books at every step.
 
 Each package requested must end up delivered exactly once. At every step of the run the
-audit checks, from the simulator's own decisions (its events) against what it holds (the
-queue, the load):
+audit (``soak_books.Audit``) balances the books kept from the simulator's own decisions (its
+events: arrived, picked up, delivered) against what the world holds at that step:
 
     requested = delivered + waiting in the queue + on the AGV
 
-and that the queue is exactly the packages requested and not delivered, that the AGV holds
-at most one package, picked up and not yet delivered, and that no package is delivered twice.
-At the end every package is delivered, once.
+the queue exactly the packages requested and not delivered, the AGV carrying exactly the
+package picked up and not yet delivered, no package delivered twice, no step left out. At the
+end every package is delivered, once. The SS in force is noted at every step, so the switches
+reported as performed are the changes of the algorithm actually in force, beside the planned.
 
     ./apds soak --packages 1000                 # offline (the pure composition)
     ./apds soak --ros --packages 60             # the real ROS graph, lockstep
     ./apds soak --ros --packages 60 --kill-every 300 --switch-every 50
 
-Offline, the soak runs the pure composition (``apds_ros2.system.composition``, what
+Offline, the soak steps the pure composition (``apds_ros2.system.composition``, what
 ``run_offline`` runs: the same World and machines the nodes run, wired as the lockstep graph)
-with an audited World passed in. Over ROS, an auditor node
-takes part in the lockstep barrier and audits at every tick what the simulator published up
-to it (/ecs/events, /request); ``--kill-every`` crashes an APDS node in turn (agv, the
-active SS, the idle SS, ds) every so many simulated seconds, and the lifecycle manager must
-bring it back. Exit status 0 when every audit held and every package was delivered once.
+with a World that keeps the books, and audits after every step. Over ROS
+(``soak_ros``), an auditor node takes part in the lockstep barrier and audits at every tick
+what the simulator published up to it (/ecs/events, /request) and what its world holds;
+``--kill-every`` crashes an APDS node in turn (agv, the active SS, the idle SS, ds) every so
+many simulated seconds, and the lifecycle manager must bring it back. ``--ros`` runs the same
+workload offline as well and compares the two, package by package (pickup and drop-off times,
+delivery order, lateness), the makespan and the switches: in lockstep with no faults they must
+be equal. The figures go to DIR/soak_offline.json or DIR/soak_ros.json (``--out``, through
+the bench frame's ``write_result``). Exit status 0 when every audit held, every package was
+delivered once and, with no faults, the ROS run equals the offline one.
 """
 
 from __future__ import annotations
@@ -28,16 +34,23 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import shlex
 import sys
 import time
-from collections.abc import Iterable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.ecs import world as w
+from apds_ros2.tools.bench import figure, figures_table, write_result
+from apds_ros2.tools.soak_books import Audit, AuditError, first_difference
+from apds_ros2.tools.soak_ros import Faults, run_ros
+
+__all__ = ['Audit', 'AuditError', 'Faults', 'audit_offline', 'make_scenario', 'run_ros',
+           'soak_offline', 'soak_ros']
+
+DEFAULT_OUT = Path('out') / 'soak'
 
 HOUSES = (1, 2, 3)
 
@@ -66,312 +79,163 @@ def make_scenario(packages: int, seed: int = 1, mean_gap: float = 60.0,
             'end': {'all_delivered': True, 'max_time': round(t + 200.0 * packages + 1000.0)}}
 
 
-class AuditError(AssertionError):
-    """The package books do not balance."""
-
-
-@dataclass
-class Audit:
-    """The books of one run, kept from the simulator's decisions; ``check`` balances them."""
-
-    arrived: set[int] = field(default_factory=set)
-    picked: set[int] = field(default_factory=set)
-    delivered: set[int] = field(default_factory=set)
-    duplicates: list[int] = field(default_factory=list)
-    steps: int = 0            # steps audited
-    checks: int = 0           # of which something had changed and the books were re-derived
-
-    def take(self, kind: str, package_id: int) -> None:
-        """One decision of the simulator (an event kind of apds_ros2.ecs.world)."""
-        if kind == w.ARRIVED:
-            if package_id in self.arrived:
-                raise AuditError(f'package {package_id} arrived twice')
-            self.arrived.add(package_id)
-        elif kind == w.PICKED_UP:
-            if package_id in self.picked:
-                raise AuditError(f'package {package_id} picked up twice')
-            self.picked.add(package_id)
-        elif kind == w.DELIVERED:
-            if package_id in self.delivered:
-                self.duplicates.append(package_id)
-                raise AuditError(f'package {package_id} delivered twice')
-            if package_id not in self.picked:
-                raise AuditError(f'package {package_id} delivered, never picked up')
-            self.delivered.add(package_id)
-
-    def check(self, queue: Iterable[int], carried: int | None) -> None:
-        """Balance the books against the queue and the load the simulator reports."""
-        self.checks += 1
-        queue = set(queue)
-        on_agv = self.picked - self.delivered
-        waiting = queue - on_agv
-        if queue != self.arrived - self.delivered:
-            lost = sorted(self.arrived - self.delivered - queue)
-            extra = sorted(queue - (self.arrived - self.delivered))
-            raise AuditError(f'queue off the books: lost {lost[:10]}, unknown {extra[:10]}')
-        if len(self.arrived) != len(self.delivered) + len(waiting) + len(on_agv):
-            raise AuditError(f'requested {len(self.arrived)} != delivered {len(self.delivered)}'
-                             f' + waiting {len(waiting)} + on the AGV {len(on_agv)}')
-        if len(on_agv) > 1 or not on_agv <= queue:
-            raise AuditError(f'on the AGV: {sorted(on_agv)} (queue has them: '
-                             f'{on_agv <= queue})')
-        if carried is not None and on_agv != {carried}:
-            raise AuditError(f'the AGV carries {carried}, the books say {sorted(on_agv)}')
-
-    def final(self, expected: int) -> dict[str, Any]:
-        """Every package delivered exactly once: the figures, or AuditError."""
-        lost = sorted(self.arrived - self.delivered)
-        if len(self.arrived) != expected:
-            raise AuditError(f'{len(self.arrived)} packages requested of {expected}')
-        if lost or self.duplicates:
-            raise AuditError(f'lost {lost[:10]} ({len(lost)}), duplicates {self.duplicates}')
-        return {'requested': len(self.arrived), 'delivered': len(self.delivered),
-                'lost': len(lost), 'duplicates': len(self.duplicates),
-                'steps_audited': self.steps, 'audits_with_changes': self.checks}
-
-
-# --- offline: the pure composition, with an audited world ----------------------------------
-class _AuditedWorld(w.World):
-    """A World that balances the books after every control step (and after the run)."""
-
-    audit: Audit
+# --- offline: the pure composition, with a World that keeps the books ---------------------
+class AuditedWorld(w.World):
+    """A World that keeps the books from its own decisions; ``books(step)`` balances them
+    against the queue and the load it holds (the soak calls it after every step)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.audit = Audit()
         self._seen_events = 0
-        self._seen_version = -1
 
-    def advance(self, dt: float, now: float | None = None) -> None:
-        super().advance(dt, now)
-        self.books()
-
-    def books(self) -> None:
-        a = self.audit
-        a.steps += 1
+    def books(self, step: int) -> None:
         new = self.events[self._seen_events:]
         self._seen_events = len(self.events)
         for ev in new:
-            a.take(ev.kind, ev.package_id)
-        if new or self.queue_version != self._seen_version:
-            self._seen_version = self.queue_version
-            a.check((p.id for p in self.queue), self.carried)
+            self.audit.take(ev.kind, ev.package_id)
+        self.audit.check(step, {p.id for p in self.queue}, self.carried)
+
+
+def audit_offline(scenario: dict[str, Any], controller: str = controllers.SPEC,
+                  substeps: int = 1, world: type[AuditedWorld] = AuditedWorld
+                  ) -> dict[str, Any]:
+    """One run of ``scenario`` on the pure composition, audited after every step (AuditError
+    if the books do not balance): the books, the results, wall and CPU seconds. ``substeps``
+    only changes how finely e(t) is judged (the end point of a step does not depend on it), so
+    1 is the default here, for speed; ``world`` is for tests that hand the audit a broken one."""
+    from apds_ros2.system.composition import Composition, OfflineOptions
+    comp = Composition(OfflineOptions(scenario=scenario, controller=controller,
+                                      substeps=substeps), world=world)
+    audited = comp.world
+    assert isinstance(audited, AuditedWorld)
+    t0, cpu0 = time.monotonic(), time.process_time()
+    going = True
+    while going:
+        k, in_force = comp.k, comp.active      # the SS that reacts at step k
+        going = comp.step()
+        audited.books(k)
+        audited.audit.note_in_force(k, in_force)
+    return {'audit': audited.audit, 'results': comp.results(),
+            'wall_s': time.monotonic() - t0, 'cpu_s': time.process_time() - cpu0}
 
 
 def soak_offline(packages: int, seed: int = 1, mean_gap: float = 60.0,
-                 switch_every: float = 0.0, controller: str = 'spec',
+                 switch_every: float = 0.0, controller: str = controllers.SPEC,
                  substeps: int = 1) -> dict[str, Any]:
-    """The soak on the pure composition (what ``run_offline`` runs), its World audited.
-    ``substeps`` only changes how finely e(t) is judged (the end point of a step does not
-    depend on it), so 1 is the default here, for speed."""
-    from apds_ros2.system.composition import Composition, OfflineOptions
+    """The soak on the pure composition: its figures (AuditError if an audit fails)."""
     scenario = make_scenario(packages, seed, mean_gap, switch_every)
-    t0 = time.monotonic()
-    comp = Composition(OfflineOptions(scenario=scenario, controller=controller,
-                                      substeps=substeps), world=_AuditedWorld)
-    results = comp.run()
-    world = comp.world
-    assert isinstance(world, _AuditedWorld)
-    world.books()
-    return _summary('offline', world.audit, packages, results, time.monotonic() - t0,
-                    len(scenario['switches']))
+    return summary('offline', audit_offline(scenario, controller, substeps), scenario)
 
 
-# --- over ROS: the real graph, an auditor in the lockstep barrier ---------------------------
-AUDITOR = 'soak_auditor'
-_EVENT_KINDS = {0: w.ARRIVED, 1: w.PICKED_UP, 2: w.DELIVERED}
-ROTATION = (c.AGV_NODE, 'active_ss', 'idle_ss', c.DS_NODE)   # --kill-every's victims, in turn
-
-
-@dataclass
-class Faults:
-    """What to do to a ROS run: crash nodes at simulated times (``kills``: (t, name), name an
-    APDS node or 'active_ss' / 'idle_ss'), or one node in ``ROTATION`` every ``kill_every``
-    s; and press the simulator's Set EDF / Set FIFO buttons every ``press_every`` s."""
-
-    kills: list[tuple[float, str]] = field(default_factory=list)
-    kill_every: float = 0.0
-    press_every: float = 0.0
-
-
-def make_auditor(system: Any, faults: Faults) -> Any:
-    """A lockstep participant that audits the books at every tick and injects ``faults``."""
-    from rclpy.node import Node
-    from std_srvs.srv import Trigger
-
-    from apds_interfaces.msg import PackageQueue, SimEvent
-    from apds_ros2.lockstep.participant import LockstepParticipant
-
-    class Auditor(Node):
-        def __init__(self) -> None:
-            super().__init__(AUDITOR, context=system.context)
-            self.audit = Audit()
-            self.error: str | None = None
-            self.queue: list[int] = []
-            self.changed = True
-            self.kills: list[tuple[float, str]] = []
-            self.outages: list[float] = []   # wall s from each kill to the next step after
-            self._killed_at: float | None = None   # its recovery (the world waits meanwhile)
-            self.presses = 0
-            self._plan = sorted(faults.kills)
-            self._next_kill = faults.kill_every or None
-            self._next_press = faults.press_every or None
-            self._buttons = [self.create_client(Trigger, name)
-                             for name in (c.SET_EDF, c.SET_FCFS)]
-            self.gate = LockstepParticipant(self, lockstep=True, on_step=self.step)
-            self.gate.subscribe(SimEvent, c.EVENTS, self.on_event)
-            self.gate.subscribe(PackageQueue, c.REQUEST, self.on_queue)
-            self.gate.join()
-
-        def on_event(self, ev: SimEvent) -> None:
-            kind = _EVENT_KINDS.get(ev.kind)
-            if kind is not None and self.error is None:
-                try:
-                    self.audit.take(kind, int(ev.package_id))
-                except AuditError as exc:
-                    self.error = f'{ev.time:.1f} s: {exc}'
-                self.changed = True
-
-        def on_queue(self, msg: PackageQueue) -> None:
-            self.queue = [int(p.id) for p in msg.packages]
-            self.changed = True
-
-        def step(self, k: int, t: float) -> None:
-            self.audit.steps += 1
-            if (self._killed_at is not None
-                    and len(system.manager.recoveries) >= len(self.kills)):
-                self.outages.append(time.monotonic() - self._killed_at)
-                self._killed_at = None
-            if self.changed and self.error is None:
-                self.changed = False
-                try:
-                    self.audit.check(self.queue, None)
-                except AuditError as exc:
-                    self.error = f'{t:.1f} s: {exc}'
-            if system.sim.finished:
-                return
-            while self._plan and t >= self._plan[0][0] - 1e-9:
-                self.kill(t, self._plan.pop(0)[1], force=True)
-            due = self._next_kill is not None and t >= self._next_kill - 1e-9
-            if due and self.kill(t, ROTATION[len(self.kills) % len(ROTATION)]):
-                self._next_kill += faults.kill_every
-            if self._next_press is not None and t >= self._next_press - 1e-9:
-                self._next_press += faults.press_every
-                self._buttons[self.presses % 2].call_async(Trigger.Request())
-                self.presses += 1
-
-        def kill(self, t: float, victim: str, force: bool = False) -> bool:
-            active = system.manager.active_ss or c.SS_FCFS_NODE
-            idle = c.SS_EDF_NODE if active == c.SS_FCFS_NODE else c.SS_FCFS_NODE
-            name = {'active_ss': active, 'idle_ss': idle}.get(victim, victim)
-            if not force and (system.manager.busy or system.manager.lost_nodes()):
-                return False              # one fault at a time: try again at the next step
-            self.kills.append((round(t, 1), name))
-            self._killed_at = time.monotonic()
-            system.kill(name)
-            return True
-
-    return Auditor()
-
-
-def run_ros(scenario: dict[str, Any], faults: Faults | None = None, timeout: float = 1800.0,
-            heartbeat: float = 0.2, context: Any = None,
-            sim_overrides: dict[str, Any] | None = None,
-            controller: str = 'spec') -> dict[str, Any]:
-    """One audited run of ``scenario`` over the real ROS graph (one process, lockstep,
-    EventsExecutor), with ``faults`` injected; the figures, or AuditError. Crashes late in a
-    run need ``apds_ros2.system.bringup.enable_late_joiners()`` called first (``main`` does)."""
-    import tempfile
-
-    import rclpy
-    from rclpy.context import Context
-
-    from apds_ros2.ecs.config import DEFAULT_PARTICIPANTS
-    from apds_ros2.system.bringup import ApdsSystem, RunOptions
-    faults = faults or Faults()
-    own = context is None
-    if own:
-        context = Context()
-        rclpy.init(context=context, args=[
-            'soak', '--ros-args', '-p', f'{c.MANAGER_NODE}:heartbeat_period:={heartbeat}'])
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / 'soak.yaml'
-        path.write_text(json.dumps(scenario))          # JSON is YAML
-        system = ApdsSystem(RunOptions(
-            scenario=str(path), timeout=timeout, executor='events',
-            agv_overrides={'controller': controller},
-            sim_overrides={'lockstep_participants': [*DEFAULT_PARTICIPANTS, AUDITOR],
-                           **(sim_overrides or {})}), context)
-        auditor = make_auditor(system, faults)
-        system.executor.add_node(auditor)
-        t0 = time.monotonic()
-        try:
-            results = system.run()
-            wall = time.monotonic() - t0
-            if auditor.error is not None:
-                raise AuditError(auditor.error)
-            auditor.audit.check(auditor.queue, None)
-            every = [*system.nodes, *system.retired]     # counters of every instance
-
-            def total(attr: str) -> int:
-                return sum(getattr(n, attr, 0) for n in every if n is not system.manager)
-            recoveries = system.manager.recoveries
-            extra = {
-                'kills': auditor.kills, 'recoveries': len(recoveries),
-                'recovered': [r['node'] for r in recoveries],
-                'outage_s_max': round(max(auditor.outages, default=0.0), 3),
-                'recovery_s_max': round(max((r['seconds'] for r in recoveries),
-                                            default=0.0), 3),
-                'switches_done': system.manager.switches, 'button_presses': auditor.presses,
-                'lockstep_dropped': [e['detail'] for e in results['events']
-                                     if e['kind'] == w.LOCKSTEP_DROPPED],
-                'selections_resent': total('resent'),
-                'commands_reissued': total('reissued'),
-                'history_commands_ignored': total('ignored_history')}
-        finally:
-            system.executor.remove_node(auditor)
-            auditor.destroy_node()
-            system.close()
-            if own:
-                rclpy.shutdown(context=context)
-    expected = len(scenario.get('requests', []))
-    return {**_summary('ros', auditor.audit, expected, results, wall,
-                       len(scenario.get('switches', []))), **extra,
-            'results': results}
-
-
+# --- over ROS, and the offline twin ---------------------------------------------------------
 def soak_ros(packages: int, seed: int = 1, mean_gap: float = 60.0, switch_every: float = 0.0,
              faults: Faults | None = None, timeout: float = 7200.0,
-             controller: str = 'spec') -> dict[str, Any]:
-    """The soak over the real ROS graph."""
-    out = run_ros(make_scenario(packages, seed, mean_gap, switch_every), faults, timeout,
-                  controller=controller)
+             controller: str = controllers.SPEC) -> dict[str, Any]:
+    """The soak over the real ROS graph, compared with the same workload offline."""
+    out = ros_against_offline(make_scenario(packages, seed, mean_gap, switch_every), faults,
+                              timeout, controller)
     out.pop('results')
     return out
 
 
-def _summary(where: str, audit: Audit, packages: int, results: dict[str, Any], wall: float,
-             switches: int) -> dict[str, Any]:
-    books = audit.final(packages)
+def ros_against_offline(scenario: dict[str, Any], faults: Faults | None = None,
+                        timeout: float = 7200.0, controller: str = controllers.SPEC,
+                        context: Any = None) -> dict[str, Any]:
+    """``scenario`` audited over ROS (in ``context``, or one of its own) and offline; the ROS
+    figures, the offline ones under 'offline', where the two runs first differ
+    (``first_difference``, None if nowhere), and the simulator's 'results'."""
+    faults = faults or Faults()
+    ros = run_ros(scenario, faults, timeout, context=context, controller=controller)
+    out = {**summary('ros', ros, scenario),
+           **{k: v for k, v in ros.items() if k not in ('audit', 'wall_s', 'cpu_s')}}
+    offline = audit_offline(scenario, controller)
+    out['offline'] = summary('offline', offline, scenario)
+    diff = first_difference(
+        {**ros['results'], 'switch_steps': out['switch_steps']},
+        {**offline['results'], 'switch_steps': out['offline']['switch_steps']})
+    out['equal_to_offline'], out['first_difference'] = diff is None, diff
+    out['faults'] = faults.any          # with faults the runs may differ, and should
+    return out
+
+
+def summary(where: str, run: dict[str, Any], scenario: dict[str, Any]) -> dict[str, Any]:
+    """The figures of one audited run (``audit_offline``/``run_ros``); AuditError unless every
+    package was delivered exactly once and every step audited."""
+    results = run['results']
+    books = run['audit'].final(len(scenario.get('requests', [])), results['steps'])
     ids = [e['package_id'] for e in results['events'] if e['kind'] == w.DELIVERED]
     if sorted(ids) != sorted(p['id'] for p in results['packages']) or not results['complete']:
         raise AuditError('the results do not show every package delivered exactly once')
-    return {'where': where, **books, 'switches': switches, 'steps': results['steps'],
-            'sim_time_s': results['time'], 'wall_s': round(wall, 1),
+    return {'where': where, **books, 'switches_planned': len(scenario.get('switches', [])),
+            'steps': results['steps'], 'sim_time_s': results['time'],
             'makespan_s': results['makespan'], 'max_lateness_s': results['max_lateness'],
-            'refusals': results['refusals']}
+            'refusals': results['refusals'], 'wall_s': round(run['wall_s'], 1),
+            'cpu_s': round(run['cpu_s'], 1)}
+
+
+def figures(out: dict[str, Any], command: str) -> list[dict[str, Any]]:
+    """The soak's figures, each marked for README's reliability table."""
+    where = 'over ROS' if out['where'] == 'ros' else 'offline'
+    presses = out.get('button_presses', 0)
+    rows = [
+        ('packages requested', out['requested'], '', None),
+        ('packages delivered', out['delivered'], '= requested',
+         out['delivered'] == out['requested']),
+        ('packages lost', out['lost'], '0', out['lost'] == 0),
+        ('packages delivered twice', out['duplicates'], '0', out['duplicates'] == 0),
+        ('steps', out['steps'], '', None),
+        ('steps audited', out['steps_audited'], '= steps', out['steps_audited'] == out['steps']),
+        ('switches planned', out['switches_planned'], '', None),
+        ('switches performed', out['switches_performed'], '' if presses else '= planned',
+         None if presses else out['switches_performed'] == out['switches_planned'])]
+    if 'equal_to_offline' in out:
+        faults = out['faults']
+        rows.append(('equal to the offline run (per package, makespan, switches)',
+                     out['equal_to_offline'], '' if faults else 'equal',
+                     None if faults else out['equal_to_offline']))
+    figs = []
+    for name, value, target, met in rows:
+        f = figure(f'soak {where}: {name}', value, '', command, target=target, met=met)
+        f['readme'] = 'reliability'
+        figs.append(f)
+    return figs
+
+
+def report(out: dict[str, Any], command: str, dest: Path) -> None:
+    """DIR/soak_<where>.json and .md through the bench frame."""
+    name = f'soak_{out["where"]}'
+    figs = figures(out, command)
+    md = f'## Soak {"over ROS" if out["where"] == "ros" else "offline"}: `{command}`\n\n'
+    md += figures_table(figs, 0)
+    if out.get('first_difference'):
+        md += f'\nFirst difference from the offline run: {out["first_difference"]}\n'
+    write_result(dest, name, {'command': command, 'figures': figs, 'runs': [out]}, md)
+
+
+def _kills(text: str) -> list[tuple[float, str]]:
+    """``--kill`` '30:ds,75:active_ss' -> [(30.0, 'ds'), (75.0, 'active_ss')]."""
+    kills = []
+    for item in filter(None, text.split(',')):
+        at, _, name = item.partition(':')
+        kills.append((float(at), name))
+        if not name:
+            raise ValueError(item)
+    return kills
 
 
 def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.soak') -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
     p.add_argument('--packages', type=int, default=1000)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--gap', type=float, default=60.0, help='mean s between arrivals')
     p.add_argument('--switch-every', type=float, default=0.0,
                    help='s between FCFS/EDF switches (0: none)')
-    p.add_argument('--ros', action='store_true', help='over the real ROS graph (lockstep)')
+    p.add_argument('--ros', action='store_true',
+                   help='over the real ROS graph (lockstep), compared with the offline run')
     p.add_argument('--scenario', default='',
-                   help='--ros: run this scenario (JSON or YAML file) instead of random packages')
+                   help='run this scenario (JSON or YAML file) instead of random packages')
     p.add_argument('--kill', default='',
                    help='--ros: crash nodes at these simulated times, e.g. 30:ds,75:active_ss')
     p.add_argument('--kill-every', type=float, default=0.0,
@@ -382,31 +246,47 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
                         'every so many simulated s (0: none)')
     p.add_argument('--controller', default=controllers.SPEC, choices=controllers.NAMES,
                    help='the AGV controller (docs/agv.md)')
-    p.add_argument('--json', default='', help='also write the figures here')
+    p.add_argument('--out', default=str(DEFAULT_OUT),
+                   help=f'write soak_offline.json / soak_ros.json (and .md) here '
+                        f'(default {DEFAULT_OUT})')
+    p.add_argument('--json', default='', help='also write the run\'s figures here, flat')
     a = p.parse_args(argv)
-    faults = Faults(kills=[(float(t), name) for t, name in
-                           (item.split(':') for item in a.kill.split(',') if item)],
-                    kill_every=a.kill_every, press_every=a.press_every)
+    if a.packages < 1:
+        p.error(f'--packages must be at least 1, got {a.packages}')
+    try:
+        kills = _kills(a.kill)
+    except ValueError:
+        p.error(f'--kill wants TIME:NODE[,TIME:NODE...], got {a.kill!r}')
+    faults = Faults(kills=kills, kill_every=a.kill_every, press_every=a.press_every)
+    if faults.any and not a.ros:
+        p.error('--kill, --kill-every and --press-every need --ros')
+    scenario = make_scenario(a.packages, a.seed, a.gap, a.switch_every)
+    if a.scenario:
+        import yaml
+        try:
+            scenario = yaml.safe_load(Path(a.scenario).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            p.error(f'--scenario {a.scenario}: {exc}')
     if a.ros and (faults.kills or faults.kill_every):
         from apds_ros2.system.bringup import enable_late_joiners
         enable_late_joiners()     # before the first DDS participant: respawns late in a run
+    command = f'{prog} {shlex.join(argv)}'.strip()
     try:
-        if a.ros and a.scenario:
-            import yaml
-            out = run_ros(yaml.safe_load(Path(a.scenario).read_text()), faults)
-            out.pop('results')
-        elif a.ros:
-            out = soak_ros(a.packages, a.seed, a.gap, a.switch_every, faults,
-                           controller=a.controller)
+        if a.ros:
+            out = ros_against_offline(scenario, faults, controller=a.controller)
+            out.pop('results')                        # the trace: the figures are enough
         else:
-            out = soak_offline(a.packages, a.seed, a.gap, a.switch_every, a.controller)
+            out = summary('offline', audit_offline(scenario, a.controller), scenario)
     except AuditError as exc:
         print(f'soak FAILED: {exc}', file=sys.stderr)
         return 1
-    text = json.dumps(out, indent=1)
-    print(text)
+    report(out, command, Path(a.out))
     if a.json:
-        Path(a.json).write_text(text + '\n')
+        Path(a.json).write_text(json.dumps(out, indent=1) + '\n')
+    if a.ros and not out['equal_to_offline'] and not faults.any:
+        print(f'soak FAILED: the ROS run differs from the offline run: '
+              f'{out["first_difference"]}', file=sys.stderr)
+        return 1
     return 0
 
 

@@ -50,8 +50,8 @@ def test_a_world_passed_in_runs_every_step_and_changes_nothing():
 
 def test_the_soak_audits_every_step_of_the_composition():
     f = soak.soak_offline(12, seed=3, mean_gap=40.0, switch_every=30.0)
-    assert f['requested'] == f['delivered'] == 12 and f['switches'] > 0
-    # books() after each of the steps-1 advances, and once more at the end
+    assert f['requested'] == f['delivered'] == 12 and f['switches_planned'] > 0
+    # books(k) after each step k = 0..K, the last (the one that ends the run) included
     assert f['steps_audited'] == f['steps']
 
 

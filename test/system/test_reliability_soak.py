@@ -1,9 +1,12 @@
 """Exactly once: soaks of random packages audited at every step (apds_ros2/tools/soak.py),
-offline on the pure composition and over the real ROS graph, and the algorithm switched 100
-times in a run. The long soak is a command of its own: ``./apds soak --packages 1000``."""
+offline on the pure composition and over the real ROS graph, the algorithm switched 100
+times in a run and each switch counted where it was carried out, and the command's result
+files. The long soak is a command of its own: ``./apds soak --packages 1000``. That the audit
+fails on a broken world is test/system/test_soak_books.py."""
 
 from __future__ import annotations
 
+import json
 import random
 from pathlib import Path
 
@@ -25,28 +28,9 @@ def test_offline_soak_every_package_delivered_exactly_once():
     f = soak.soak_offline(OFFLINE_PACKAGES, seed=11, mean_gap=60.0, switch_every=45.0)
     assert f['requested'] == f['delivered'] == OFFLINE_PACKAGES
     assert f['lost'] == f['duplicates'] == 0
-    assert f['steps_audited'] >= f['steps'] - 1 and f['switches'] > 10
+    assert f['steps_audited'] == f['steps']
+    assert f['switches_performed'] == f['switches_planned'] > 10
     assert f['refusals'] == 0
-
-
-@pytest.mark.unit
-def test_the_audit_catches_a_lost_and_a_doubled_package():
-    """The audit itself: a package that leaves the queue undelivered, a second delivery."""
-    a = soak.Audit()
-    for kind, pid in ((w.ARRIVED, 1), (w.ARRIVED, 2), (w.PICKED_UP, 1)):
-        a.take(kind, pid)
-    a.check([1, 2], 1)
-    with pytest.raises(soak.AuditError, match=r'lost \[2\]'):
-        a.check([1], 1)
-    with pytest.raises(soak.AuditError, match='carries 2'):
-        a.check([1, 2], 2)
-    a.take(w.DELIVERED, 1)
-    with pytest.raises(soak.AuditError, match='delivered twice'):
-        a.take(w.DELIVERED, 1)
-    with pytest.raises(soak.AuditError, match='never picked up'):
-        a.take(w.DELIVERED, 2)
-    with pytest.raises(soak.AuditError, match=r'lost \[2\]'):
-        a.final(2)
 
 
 def hundred_switches(packages: int = 12, seed: int = 5) -> dict:
@@ -76,13 +60,47 @@ def test_offline_hundred_switches_lose_nothing():
 @pytest.mark.system
 def test_ros_soak_hundred_switches_audited_every_step_equals_offline(context):
     """The real graph, lockstep: 12 random packages, the algorithm switched 100 times, the
-    books audited at every step by a lockstep participant; every package delivered exactly
-    once, and the run is the offline composition's, number for number."""
+    books audited at every step by a lockstep participant, the carried package included;
+    every package delivered exactly once, every switch carried out at the step the offline
+    composition carries it out, and the run is the offline composition's, number for number
+    (what ``./apds soak --ros`` compares, and the whole results file too)."""
     scenario = hundred_switches()
-    f = soak.run_ros(scenario, context=context, timeout=240.0)
+    f = soak.ros_against_offline(scenario, timeout=240.0, context=context)
     assert f['requested'] == f['delivered'] == 12
     assert f['lost'] == f['duplicates'] == 0
-    assert f['steps_audited'] >= f['steps'] - 1
-    assert f['switches_done'] == 100, 'every switch carried out by the lifecycle manager'
+    assert f['steps_audited'] == f['steps'] == f['offline']['steps_audited']
+    assert f['switches_performed'] == f['switches_planned'] == 100
+    assert f['switches_done'] == 100, 'and the lifecycle manager counted each'
+    assert f['switch_steps'] == f['offline']['switch_steps']
     assert f['recoveries'] == 0 and f['lockstep_dropped'] == []
+    assert f['equal_to_offline'] and f['first_difference'] is None
     assert results_equal(f['results'], run_offline(OfflineOptions(scenario=scenario)))
+
+
+@pytest.mark.unit
+def test_the_command_writes_its_figures_through_the_bench_frame(tmp_path, capsys):
+    argv = ['--packages', '4', '--gap', '50', '--switch-every', '30', '--out', str(tmp_path)]
+    assert soak.main(argv, prog='./apds soak') == 0
+    result = json.loads((tmp_path / 'soak_offline.json').read_text())
+    assert result['command'] == './apds soak ' + ' '.join(argv)
+    figures = {f['figure']: f for f in result['figures']}
+    assert all(f['readme'] == 'reliability' for f in figures.values())
+    audited = figures['soak offline: steps audited']
+    assert audited['value'] == figures['soak offline: steps']['value'] > 0 and audited['met']
+    run, = result['runs']
+    assert run['steps_audited'] == run['steps'] and run['delivered'] == 4
+    assert figures['soak offline: switches performed']['value'] == run['switches_planned'] > 0
+    assert (tmp_path / 'soak_offline.md').read_text() in capsys.readouterr().out
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('argv, problem', [
+    (['--kill', '30'], '--kill wants TIME:NODE'),
+    (['--kill-every', '15'], 'need --ros'),
+    (['--packages', '0'], '--packages must be at least 1'),
+])
+def test_bad_arguments_are_refused_in_one_line(argv, problem, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        soak.main([*argv, '--out', str(tmp_path)], prog='./apds soak')
+    assert exit_.value.code == 2 and problem in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
