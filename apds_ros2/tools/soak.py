@@ -263,10 +263,14 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
     scenario = make_scenario(a.packages, a.seed, a.gap, a.switch_every)
     if a.scenario:
         import yaml
+
+        from apds_ros2.ecs.scenario import ScenarioError, check_against_track, load_scenario
+        from apds_ros2.track.geometry import default_track
         try:
-            scenario = yaml.safe_load(Path(a.scenario).read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            p.error(f'--scenario {a.scenario}: {exc}')
+            check_against_track(load_scenario(a.scenario), default_track())
+        except ScenarioError as exc:
+            p.error(f'--scenario: {exc}')
+        scenario = yaml.safe_load(Path(a.scenario).read_text())
     if a.ros and (faults.kills or faults.kill_every):
         from apds_ros2.system.bringup import enable_late_joiners
         enable_late_joiners()     # before the first DDS participant: respawns late in a run

@@ -25,6 +25,7 @@ from apds_ros2.ecs.results import rounded
 # What two runs of one scenario must agree on, per package (PackageRecord's fields).
 PACKAGE_FIELDS = ('house', 'arrival', 'deadline', 'picked_up', 'dropped_off', 'lateness',
                   'algorithm')
+_TIMES = ('arrival', 'picked_up', 'dropped_off')
 
 
 class AuditError(AssertionError):
@@ -127,37 +128,40 @@ class Audit:
 
 def first_difference(a: dict[str, Any], b: dict[str, Any], names: tuple[str, str] = (
         'ros', 'offline')) -> str | None:
-    """Where two runs of one scenario first differ, in a line (None: they do not), in this
-    order: the steps, the makespan and max lateness, the delivery order, each package's
-    record (``PACKAGE_FIELDS``), and the switches carried out (``switch_steps``). ``a`` and
-    ``b`` are results (``World.results`` and more), each with its ``switch_steps``."""
+    """Where two runs of one scenario first differ, in a line (None: they do not). First the
+    earliest in simulated time of: a package's record (``PACKAGE_FIELDS``, the first field
+    that differs) and a switch carried out (``switch_steps``: step, algorithm); then the
+    delivery order, the makespan, the max lateness and the steps. ``a`` and ``b`` are results
+    (``World.results`` and more), each with its ``switch_steps``."""
     x, y = rounded(a), rounded(b)
     na, nb = names
-    for key in ('steps', 'makespan', 'max_lateness'):
+    found: list[tuple[float, str]] = []          # (simulated time, what differs there)
+    px, py = ({p['id']: p for p in r['packages']} for r in (x, y))
+    for pid in sorted(set(px) | set(py)):
+        p, q = px.get(pid), py.get(pid)
+        if p is None or q is None:
+            found.append(((p or q)['arrival'], f'package {pid} only in {nb if p is None else na}'))
+            continue
+        key = next((k for k in PACKAGE_FIELDS if p[k] != q[k]), None)
+        if key is not None:
+            times = [v for v in (p[key], q[key]) if isinstance(v, float)] if key in _TIMES else []
+            found.append((min(times, default=min(p['arrival'], q['arrival'])),
+                          f'package {pid} {key}: {na} {p[key]}, {nb} {q[key]}'))
+    step = x.get('step') or 1.0
+    sx, sy = x.get('switch_steps', []), y.get('switch_steps', [])
+    for i in range(max(len(sx), len(sy))):
+        u, v = (sx[i] if i < len(sx) else None), (sy[i] if i < len(sy) else None)
+        if u != v:
+            found.append((min(s[0] for s in (u, v) if s is not None) * step,
+                          f'switch {i + 1} (step, to): {na} {u}, {nb} {v}'))
+            break
+    if found:
+        when, what = min(found)
+        return f'at {when:g} s: {what}'
+    order = [[e['package_id'] for e in r['events'] if e['kind'] == w.DELIVERED] for r in (x, y)]
+    if order[0] != order[1]:
+        return f'delivery order: {na} {order[0][:10]}..., {nb} {order[1][:10]}...'
+    for key in ('makespan', 'max_lateness', 'steps'):
         if x.get(key) != y.get(key):
             return f'{key}: {na} {x.get(key)}, {nb} {y.get(key)}'
-    order = [[e['package_id'] for e in r['events'] if e['kind'] == w.DELIVERED] for r in (x, y)]
-    diff = _first_mismatch(*order, 'delivery (package id)', 'deliveries', names)
-    if diff:
-        return diff
-    packages = [{p['id']: p for p in r['packages']} for r in (x, y)]
-    if sorted(packages[0]) != sorted(packages[1]):
-        return f'package ids: {na} {sorted(packages[0])[:10]}, {nb} {sorted(packages[1])[:10]}'
-    for pid in sorted(packages[0]):
-        for key in PACKAGE_FIELDS:
-            u, v = packages[0][pid].get(key), packages[1][pid].get(key)
-            if u != v:
-                return f'package {pid} {key}: {na} {u}, {nb} {v}'
-    return _first_mismatch(x.get('switch_steps', []), y.get('switch_steps', []),
-                           'switch (step, to)', 'switches carried out', names)
-
-
-def _first_mismatch(a: list[Any], b: list[Any], item: str, items: str,
-                    names: tuple[str, str]) -> str | None:
-    """Where two lists first differ, as a line (None: equal)."""
-    for i in range(min(len(a), len(b))):
-        if a[i] != b[i]:
-            return f'{item} {i + 1}: {names[0]} {a[i]}, {names[1]} {b[i]}'
-    if len(a) != len(b):
-        return f'{items}: {names[0]} {len(a)}, {names[1]} {len(b)}'
     return None

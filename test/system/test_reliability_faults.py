@@ -44,7 +44,8 @@ def soak(tmp_path: Path, *args: str, scenario: dict | None = None,
          timeout: float = 240.0) -> dict:
     """Run ./apds soak --ros in a child process (same ROS domain); its figures."""
     out = tmp_path / 'figures.json'
-    cmd = [sys.executable, '-m', 'apds_ros2.tools.soak', '--ros', '--json', str(out), *args]
+    cmd = [sys.executable, '-m', 'apds_ros2.tools.soak', '--ros', '--json', str(out),
+           '--out', str(tmp_path), *args]
     if scenario is not None:
         path = tmp_path / 'scenario.json'
         path.write_text(json.dumps(scenario))

@@ -98,6 +98,7 @@ def test_the_command_writes_its_figures_through_the_bench_frame(tmp_path, capsys
     (['--kill', '30'], '--kill wants TIME:NODE'),
     (['--kill-every', '15'], 'need --ros'),
     (['--packages', '0'], '--packages must be at least 1'),
+    (['--scenario', 'no/such.yaml'], '--scenario: no/such.yaml: cannot read'),
 ])
 def test_bad_arguments_are_refused_in_one_line(argv, problem, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:

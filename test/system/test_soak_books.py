@@ -154,17 +154,24 @@ def test_first_difference_names_where_two_runs_part():
     r = soak.audit_offline(THREE)['results']
     base = {**r, 'switch_steps': [[501, c.EDF]]}
     assert first_difference(base, copy.deepcopy(base)) is None
+    one, two = (base['packages'][i] for i in (0, 1))
     later = copy.deepcopy(base)
     later['packages'][1]['picked_up'] += 0.1
+    later['packages'][1]['dropped_off'] += 0.1      # and package 1 later still
+    later['packages'][0]['dropped_off'] += 5.0
     assert first_difference(later, base) == (
-        f'package 2 picked_up: ros {round(base["packages"][1]["picked_up"] + 0.1, 6)}, '
-        f'offline {base["packages"][1]["picked_up"]}')
+        f'at {one["dropped_off"]:g} s: package 1 dropped_off: ros '
+        f'{round(one["dropped_off"] + 5.0, 6)}, offline {one["dropped_off"]}')
+    assert one['dropped_off'] < two['picked_up'], 'package 1 differs first in time'
+    moved = {**copy.deepcopy(base), 'switch_steps': [[502, c.EDF]]}
+    assert first_difference(moved, base) == (
+        "at 50.1 s: switch 1 (step, to): ros [502, 'EDF'], offline [501, 'EDF']")
+    extra = {**copy.deepcopy(base), 'switch_steps': [[501, c.EDF], [900, c.FCFS]]}
+    assert first_difference(extra, base) == (
+        "at 90 s: switch 2 (step, to): ros [900, 'FCFS'], offline None")
     swapped = copy.deepcopy(base)
     kinds = [i for i, e in enumerate(swapped['events']) if e['kind'] == w.DELIVERED]
     first, second = (swapped['events'][i] for i in kinds[:2])
     first['package_id'], second['package_id'] = second['package_id'], first['package_id']
-    assert first_difference(swapped, base) == 'delivery (package id) 1: ros 2, offline 1'
-    moved = {**copy.deepcopy(base), 'switch_steps': [[502, c.EDF]]}
-    assert first_difference(moved, base) == (
-        "switch (step, to) 1: ros [502, 'EDF'], offline [501, 'EDF']")
+    assert first_difference(swapped, base).startswith('delivery order: ros [2, 1, 3]')
     assert first_difference({**base, 'makespan': 1.0}, base).startswith('makespan: ros 1.0')
