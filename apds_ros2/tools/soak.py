@@ -43,7 +43,7 @@ from typing import Any
 from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.ecs import world as w
-from apds_ros2.tools.bench import figure, figures_table, write_result
+from apds_ros2.tools.bench import figure, figures_table, load_now, measured, write_result
 from apds_ros2.tools.soak_books import Audit, AuditError, first_difference
 from apds_ros2.tools.soak_ros import Faults, run_ros
 
@@ -202,7 +202,7 @@ def figures(out: dict[str, Any], command: str) -> list[dict[str, Any]]:
     return figs
 
 
-def report(out: dict[str, Any], command: str, dest: Path) -> None:
+def report(out: dict[str, Any], command: str, dest: Path, load_at_start: float) -> None:
     """DIR/soak_<where>.json and .md through the bench frame."""
     name = f'soak_{out["where"]}'
     figs = figures(out, command)
@@ -210,7 +210,8 @@ def report(out: dict[str, Any], command: str, dest: Path) -> None:
     md += figures_table(figs, 0)
     if out.get('first_difference'):
         md += f'\nFirst difference from the offline run: {out["first_difference"]}\n'
-    write_result(dest, name, {'command': command, 'figures': figs, 'runs': [out]}, md)
+    write_result(dest, name, {'command': command, 'figures': figs,
+                             'runs': [measured(out, load_at_start)]}, md)
 
 
 def _kills(text: str) -> list[tuple[float, str]]:
@@ -275,6 +276,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
         from apds_ros2.system.bringup import enable_late_joiners
         enable_late_joiners()     # before the first DDS participant: respawns late in a run
     command = f'{prog} {shlex.join(argv)}'.strip()
+    load_at_start = load_now()
     try:
         if a.ros:
             out = ros_against_offline(scenario, faults, controller=a.controller)
@@ -284,7 +286,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
     except AuditError as exc:
         print(f'soak FAILED: {exc}', file=sys.stderr)
         return 1
-    report(out, command, Path(a.out))
+    report(out, command, Path(a.out), load_at_start)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1) + '\n')
     if a.ros and not out['equal_to_offline'] and not faults.any:
