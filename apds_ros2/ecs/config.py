@@ -17,6 +17,8 @@ from typing import Any
 from apds_ros2 import constants as c
 from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS, MAX_TIME_S
 
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
+DEFAULT_SCENARIO = SCENARIO_DIR / 'table1.yaml'
 DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.MANAGER_NODE)
 
 # Bounds past which a parameter is a mistake (docs/reliability.md): a run with them would not
@@ -30,7 +32,8 @@ _NODE_NAME = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*')
 # (name, default, description); the default's type is the parameter's type.
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('track_file', '', "Track YAML (docs/track.md); '' = the course track."),
-    ('scenario_file', '', "Scenario YAML (docs/simulator.md); '' = Table 1 (table1.yaml)."),
+    ('scenario_file', '', "Scenario: a shipped one's name (table1, one_per_house, ...) or a YAML "
+                      "file (docs/simulator.md); '' = Table 1 (table1.yaml)."),
     ('algorithm', '', "Initial algorithm, FCFS or EDF; '' = the scenario's."),
     ('mode', c.LOCKSTEP, "'lockstep': step when every participant has answered (deterministic); "
                        "'realtime': step on a wall timer."),
@@ -73,6 +76,30 @@ class SimConfig:
     seed: int
 
 
+def shipped_scenarios() -> list[str]:
+    """The names of the shipped scenarios (apds_ros2/data/scenarios/*.yaml)."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
+
+
+def scenario_path(name: str) -> Path:
+    """The one scenario lookup of every command and of the ``scenario_file`` parameter: ''
+    is Table 1, a file that exists is itself, else a shipped scenario's name; ValueError (the
+    problem, listing the shipped names) for anything else."""
+    if not name:
+        return DEFAULT_SCENARIO
+    path = Path(name)
+    try:
+        if path.is_file():
+            return path
+    except OSError:               # a name too long for the file system is no file
+        pass
+    shipped = SCENARIO_DIR / f'{name.removesuffix(".yaml")}.yaml'
+    if '/' not in name and shipped.is_file():
+        return shipped
+    raise ValueError(f'no such file or shipped scenario: {name!r} (shipped: '
+                     f'{", ".join(shipped_scenarios())})')
+
+
 def _fail(name: str, problem: str) -> None:
     raise ConfigError(f"parameter '{name}': {problem}")
 
@@ -80,9 +107,13 @@ def _fail(name: str, problem: str) -> None:
 def validate(values: dict[str, Any]) -> SimConfig:
     """Check every parameter; the first problem raises ConfigError."""
     v = dict(values)
-    for name in ('track_file', 'scenario_file'):
-        if v[name] and not Path(v[name]).is_file():
-            _fail(name, f'no such file: {v[name]}')
+    if v['track_file'] and not Path(v['track_file']).is_file():
+        _fail('track_file', f"no such file: {v['track_file']}")
+    if v['scenario_file']:
+        try:
+            v['scenario_file'] = str(scenario_path(v['scenario_file']))
+        except ValueError as exc:
+            _fail('scenario_file', str(exc))
     if v['algorithm'] not in ('', *c.ALGORITHMS):
         _fail('algorithm', f"must be '', {' or '.join(c.ALGORITHMS)}, got {v['algorithm']!r}")
     if v['mode'] not in c.MODES:

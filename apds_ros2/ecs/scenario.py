@@ -29,13 +29,17 @@ import yaml
 
 from apds_ros2 import constants as c
 from apds_ros2.algorithm import SPELLINGS, parse_algorithm
-from apds_ros2.ecs.config import ConfigError, SimConfig
+from apds_ros2.ecs.config import (  # noqa: F401 - the lookup's names, re-exported
+    DEFAULT_SCENARIO,
+    SCENARIO_DIR,
+    ConfigError,
+    SimConfig,
+    scenario_path,
+)
 from apds_ros2.ecs.random_requests import RandomRequests
 from apds_ros2.ecs.world import FROM_SCENARIO, World
 from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
-DEFAULT_SCENARIO = SCENARIO_DIR / 'table1.yaml'
 DUE_TOLERANCE_S = 1e-9
 
 # Bounds past which a scenario file is a mistake (docs/reliability.md): checked by
@@ -92,6 +96,23 @@ class Scenario:
         return len(self.requests) + (self.random.count if self.random else 0)
 
 
+def _finite(v: float) -> bool:
+    """A finite number, and one a float can hold (YAML reads 1 followed by 400 zeros as an
+    int that ``math.isfinite`` cannot take)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _shown(v: Any) -> str:
+    """A value for an error line, at most 40 characters (an int too long to print, by size)."""
+    if isinstance(v, int) and abs(v) >= 10 ** 30:
+        return f'an integer of {v.bit_length()} bits'
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + '...'
+
+
 class _Fields:
     """Reads one mapping of a scenario, naming the file and field in every error."""
 
@@ -119,8 +140,8 @@ class _Fields:
                 self.fail(key, 'is required')
             return default
         v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            self.fail(key, f'must be a finite number, got {v!r}')
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+            self.fail(key, f'must be a finite number, got {_shown(v)}')
         if minimum is not None and v < minimum:
             self.fail(key, f'must be >= {minimum:g}, got {v!r}')
         if positive and v <= 0:
@@ -316,7 +337,10 @@ def load_inputs(cfg: SimConfig) -> tuple[Track, Scenario]:
     except (OSError, LookupError, TypeError, ValueError, OverflowError, RecursionError) as exc:
         raise ConfigError(f"parameter 'track_file': {cfg.track_file}: cannot be used as a "
                           f'track: {type(exc).__name__}: {exc}') from exc
-    path = Path(cfg.scenario_file or DEFAULT_SCENARIO)
+    try:
+        path = scenario_path(cfg.scenario_file)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from exc
     if path.is_file() and path.stat().st_size > MAX_SCENARIO_BYTES:
         raise ScenarioError(f'{path}: {path.stat().st_size} bytes, more than the '
                             f'{MAX_SCENARIO_BYTES} a scenario may have')

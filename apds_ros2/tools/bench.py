@@ -214,9 +214,9 @@ def _realtime(out: Path, quick: bool) -> int:
 
 
 def main(argv: Sequence[str] | None = None, prog: str = './apds bench') -> int:
-    p = argparse.ArgumentParser(
-        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=__doc__.split('\n\n')[0],
+    from apds_ros2.tools.options import command_parser, output_folder
+    p = command_parser(
+        prog, __doc__.split('\n\n')[0],
         epilog='benchmarks:\n' + '\n'.join(f'  {n:<10} {s}' for n, (_, s) in BENCHES.items()))
     p.add_argument('names', nargs='*', metavar='name', help='benchmarks to run (default: all)')
     p.add_argument('--out', default=str(DEFAULT_OUT),
@@ -226,10 +226,10 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds bench') -> int:
     args = p.parse_args(list(argv or []))
     unknown = [n for n in args.names if n not in BENCHES]
     if unknown:
-        p.error(f'unknown benchmark(s) {", ".join(unknown)}; choose from {", ".join(BENCHES)}')
+        p.error(f'argument name: unknown benchmark(s) {", ".join(unknown)}; choose from '
+                f'{", ".join(BENCHES)}')
     names = args.names or list(BENCHES)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
     domain = claim_domain()
     os.environ['APDS_BENCH_DOMAIN_CLAIMED'] = str(domain)
     print(f'[apds bench] ROS_DOMAIN_ID={domain}, discovery localhost only; results in {out}/',

@@ -13,7 +13,15 @@ from collections.abc import Sequence
 from typing import Any
 
 from apds_ros2 import constants as c
-from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides, command_parser
+from apds_ros2.tools.options import (
+    add_algorithm,
+    add_node_options,
+    agv_overrides,
+    command_parser,
+    exit_guarded,
+    non_negative,
+    positive,
+)
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
@@ -31,13 +39,13 @@ def parser(prog: str) -> argparse.ArgumentParser:
         'docs/course-compatibility.md explains the mapping, the latency and the tests.')
     p.add_argument('--url', default=c.SHIM_URL,
                    help=f'the ros_shim simulator (default {c.SHIM_URL})')
-    p.add_argument('--poll-period', type=float, default=0.005,
+    p.add_argument('--poll-period', type=non_negative, default=0.005,
                    help='wall seconds between GET /time polls (default 0.005)')
-    p.add_argument('--timeout', type=float, default=0.5,
+    p.add_argument('--timeout', type=positive, default=0.5,
                    help='wall seconds an HTTP request may take (default 0.5)')
     add_algorithm(p, "FCFS; the simulator's /algorithm switches it as it says")
     add_node_options(p)
-    p.add_argument('--stats-period', type=float, default=0.0,
+    p.add_argument('--stats-period', type=non_negative, default=0.0,
                    help='print the bridge\'s counters every this many seconds (default: never)')
     return p
 
@@ -50,9 +58,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
     try:
         parse_url(args.url)
     except ValueError as exc:
-        p.error(str(exc))
-    if not (args.poll_period >= 0 and args.timeout > 0):
-        p.error('--poll-period must be >= 0 and --timeout > 0')
+        p.error(f'argument --url: {exc}')
 
     import rclpy
     from rclpy.context import Context
@@ -101,4 +107,4 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.bridge')

@@ -12,7 +12,19 @@ from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
 from apds_ros2.algorithm import parse_algorithm
-from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides
+from apds_ros2.tools.options import (
+    USAGE_ERROR,
+    CommandLineError,
+    add_algorithm,
+    add_node_options,
+    add_scenario,
+    agv_overrides,
+    check_simulator,
+    command_parser,
+    guarded,
+    output_folder,
+    positive,
+)
 
 if TYPE_CHECKING:
     from concurrent.futures import Future, ProcessPoolExecutor
@@ -60,30 +72,35 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--scenario', default='',
-                   help='scenario YAML (docs/simulator.md); default: Table 1 of the spec')
+    add_scenario(p, default_is='Table 1 of the spec')
     p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP,
                    help='lockstep (default): deterministic, as fast as the graph answers; '
                         'realtime: paced at --rtf times real time, to watch')
-    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+    p.add_argument('--rtf', type=positive, default=c.COURSE_REAL_TIME_FACTOR,
                    help='real-time factor in realtime mode (course: 2.0)')
     add_node_options(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
 
 
-def run_options(args: argparse.Namespace, algorithm: str, results_file: str = '') -> RunOptions:
+def run_options(args: argparse.Namespace, algorithm: str, results_file: str = '',
+                results_option: str = '--results', check: bool = True) -> RunOptions:
+    """The run the options ask for, checked (``check``) as the simulator will check it: a
+    CommandLineError naming the option, before anything starts (``results_option`` set
+    ``results_file``)."""
+    from apds_ros2.system import description as d
     from apds_ros2.system.bringup import RunOptions
-    return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
-                      algorithm=algorithm, results_file=results_file, executor=args.executor,
-                      agv_overrides=agv_overrides(args),
-                      sim_overrides={'seed': args.seed})
+    options = RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
+                         algorithm=algorithm, results_file=results_file,
+                         executor=args.executor, agv_overrides=agv_overrides(args),
+                         sim_overrides={'seed': args.seed})
+    if check:
+        check_simulator(d.parameters(d.SIM, options), {'results_file': results_option})
+    return options
 
 
-@command('demo', 'the main job: Table 1 under FCFS, then EDF, with the report')
-def demo(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(
-        prog='./apds demo', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=(
+def demo_parser() -> argparse.ArgumentParser:
+    p = command_parser(
+        './apds demo', description=(
             'Run the whole system (the ECS simulator and the APDS nodes: agv, ss_fcfs, ss_edf,\n'
             'ds and the lifecycle manager) on a scenario once per algorithm, print Table 1\n'
             'with both drop-off columns, each package\'s lateness, each algorithm\'s maximum\n'
@@ -114,20 +131,28 @@ def demo(argv: Sequence[str]) -> int:
     p.add_argument('--no-plots', action='store_true',
                    help='skip the pictures (plots and diagram); the tables and graph.json are '
                         'still written')
+    return p
+
+
+@command('demo', 'the main job: Table 1 under FCFS, then EDF, with the report')
+def demo(argv: Sequence[str]) -> int:
+    p = demo_parser()
     args = p.parse_args(argv)
-    algorithms = []
+    algorithms: list[str] = []
     for a in (a for a in args.algorithms.split(',') if a.strip()):
         value, problem = parse_algorithm(a)
         if problem is not None:
-            p.error(f'unknown algorithm {a!r} ({problem}); use {", ".join(c.ALGORITHMS)}')
+            p.error(f'--algorithms: unknown algorithm {a!r} ({problem}); use '
+                    f'{", ".join(c.ALGORITHMS)}')
         algorithms.append(value)
     if not algorithms:
         p.error('--algorithms names no algorithm')
+    out = output_folder(args.out)
+    for alg in algorithms:
+        run_options(args, alg, str(out / f'sim-{alg}.json'), results_option='--out')
     from apds_ros2.report import table
     from apds_ros2.report.graph import GraphCapture, missing
     from apds_ros2.system.bringup import run_once
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     by_alg: dict[str, dict] = {}
     capture = GraphCapture()
     started = time.monotonic()
@@ -243,18 +268,25 @@ def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
     return pool, futures
 
 
-@command('run', 'one run of the whole system (or the APDS alone with --no-sim)')
-def run(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(prog='./apds run', description=(
+def run_parser() -> argparse.ArgumentParser:
+    p = command_parser('./apds run', description=(
         'Bring up the APDS nodes in one process, with the ECS simulator unless --no-sim.'))
     add_run_options(p)
     add_algorithm(p, "the scenario's")
     p.add_argument('--results', default='', help='write the simulator results JSON here')
     p.add_argument('--no-sim', action='store_true',
                    help='APDS only: drive an external simulator (./apds sim, or the bridge)')
-    args = p.parse_args(argv)
+    return p
+
+
+@command('run', 'one run of the whole system (or the APDS alone with --no-sim)')
+def run(argv: Sequence[str]) -> int:
+    args = run_parser().parse_args(argv)
+    if args.no_sim and args.results:
+        raise CommandLineError('--results: the simulator writes the results, and --no-sim '
+                               'runs none')
     from apds_ros2.system.bringup import run_once
-    options = run_options(args, args.algorithm, args.results)
+    options = run_options(args, args.algorithm, args.results, check=not args.no_sim)
     options.with_sim = not args.no_sim
     options.timeout = float('inf')
     try:
@@ -304,13 +336,14 @@ def help_(argv: Sequence[str]) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``./apds <command> ...``: the command's exit status; 2, with one line on stderr naming
+    the option and the problem, for a command line it refuses (options.guarded)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     name = argv[0] if argv else 'help'
     if name not in COMMANDS:
-        print(f'./apds: unknown command {name!r}\n', file=sys.stderr)
-        help_([])
-        return 2
-    return COMMANDS[name][1](argv[1:])
+        print(f'./apds: unknown command {name!r}; ./apds help lists them', file=sys.stderr)
+        return USAGE_ERROR
+    return guarded(COMMANDS[name][1], f'./apds {name}', argv[1:])
 
 
 if __name__ == '__main__':

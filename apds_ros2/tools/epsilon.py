@@ -5,7 +5,7 @@ apds_ros2/analysis/epsilon.py, the tables in apds_ros2/report/epsilon.py).
 from __future__ import annotations
 
 import argparse
-import sys
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +17,7 @@ from apds_ros2.analysis.epsilon import (
     table1,
 )
 from apds_ros2.report import epsilon as rendering
+from apds_ros2.tools.options import command_parser, exit_guarded, output_folder, positive
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -30,7 +31,10 @@ def _pair(text: str) -> tuple[float, float]:
 
 
 def parse_pairs(text: str) -> list[tuple[float, float]]:
-    return [_pair(p) for p in text.split(',') if p.strip()]
+    pairs = [_pair(p) for p in text.split(',') if p.strip()]
+    if not pairs:
+        raise argparse.ArgumentTypeError(f'{text!r}: name at least one EPS1/EPS2 pair')
+    return pairs
 
 
 def parse_levels(text: str) -> list[float]:
@@ -38,13 +42,13 @@ def parse_levels(text: str) -> list[float]:
         levels = [float(x) for x in text.split(',') if x.strip()]
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f'{text!r}: comma-separated feet') from exc
-    if not levels or any(x < 0 for x in levels):
+    if not levels or not all(0 <= x < math.inf for x in levels):
         raise argparse.ArgumentTypeError(f'{text!r}: need noise levels >= 0')
     return levels
 
 
 def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int:
-    p = argparse.ArgumentParser(prog=prog, description=(
+    p = command_parser(prog, (
         'The report question "what is the purpose of having both thresholds eps1 and eps2?" '
         'measured: drive the AGV alone on the course track for --duration seconds with each '
         'threshold pair (the spec\'s 7/10 ft and eps1 = eps2) and each sensor-noise level, '
@@ -58,7 +62,7 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int
                    help='comma-separated standard deviations (ft) of the noise on the e the '
                         'AGV reads (default 0,0.5,1)')
     p.add_argument('--seed', type=int, default=0, help='seed of the noise (default 0)')
-    p.add_argument('--duration', type=float, default=600.0,
+    p.add_argument('--duration', type=positive, default=600.0,
                    help='seconds of driving (default 600)')
     p.add_argument('--turn-clock', choices=TURN_CLOCKS, default='state',
                    help="t of the turn speed 30/(1+e^-(t-5)): since entering the turn "
@@ -67,8 +71,7 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int
                    help='also run Table 1 (FCFS) through the composition with each pair')
     p.add_argument('--out', default='out/epsilon', help='output folder (default out/epsilon)')
     args = p.parse_args(argv)
-    if args.duration <= 0:
-        p.error('--duration must be > 0')
+    output_folder(args.out)
     rows = [drive(a, b, args.duration, args.turn_clock, noise=sigma, seed=args.seed)
             for sigma in args.noise for a, b in args.pairs]
     extra = [table1(a, b, turn_clock=args.turn_clock) for a, b in args.pairs] \
@@ -82,4 +85,4 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds epsilon') -> int
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.epsilon')

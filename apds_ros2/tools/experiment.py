@@ -4,28 +4,28 @@
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from apds_ros2.analysis.experiment import Settings, run, summarize
 from apds_ros2.report import experiment as rendering
+from apds_ros2.tools.options import at_least, command_parser, exit_guarded, output_folder
 
 
 def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> int:
-    p = argparse.ArgumentParser(prog=prog, description=(
+    p = command_parser(prog, (
         'Compare FCFS, EDF and the offline optimum over seeded random workloads: FCFS and '
         'EDF simulated with run_offline, the optimum by branch and bound on the service '
         'model and replayed in the composition. Writes experiment.json, summary.md and '
         'experiment.png (docs/scheduling.md).'))
-    p.add_argument('--workloads', type=int, default=40, help='workloads (default 40)')
-    p.add_argument('--packages', type=int, default=8, help='packages per workload (default 8)')
+    p.add_argument('--workloads', type=at_least(1), default=40, help='workloads (default 40)')
+    p.add_argument('--packages', type=at_least(1), default=8,
+                   help='packages per workload (default 8)')
     p.add_argument('--seed', type=int, default=1, help='experiment seed (default 1)')
-    p.add_argument('--window', type=int, default=150,
+    p.add_argument('--window', type=at_least(0), default=150,
                    help='arrivals uniform in [0, WINDOW] s (default 150)')
-    p.add_argument('--slack-min', type=int, default=100,
+    p.add_argument('--slack-min', type=at_least(0), default=100,
                    help='least deadline - arrival, s (default 100)')
     p.add_argument('--slack-max', type=int, default=700,
                    help='largest deadline - arrival, s (default 700)')
@@ -34,13 +34,13 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> 
                         "machines, default) or 'table' (per-house constants, fast, approximate)")
     p.add_argument('--out', default='out/experiment',
                    help='output folder (default out/experiment)')
-    p.add_argument('--jobs', type=int, default=2, help='processes (default 2)')
+    p.add_argument('--jobs', type=at_least(1, 64), default=2, help='processes (default 2)')
     p.add_argument('--no-plots', action='store_true', help='skip experiment.png')
     args = p.parse_args(argv)
-    if args.workloads < 1 or args.packages < 1:
-        p.error('--workloads and --packages must be >= 1')
-    if not 0 <= args.slack_min <= args.slack_max or args.window < 0:
-        p.error('need 0 <= --slack-min <= --slack-max and --window >= 0')
+    if args.slack_max < args.slack_min:
+        p.error(f'argument --slack-max: must be >= --slack-min ({args.slack_min}), got '
+                f'{args.slack_max}')
+    output_folder(args.out)
     settings = Settings(workloads=args.workloads, packages=args.packages, seed=args.seed,
                         window=args.window, slack_min=args.slack_min,
                         slack_max=args.slack_max, model=args.model)
@@ -58,4 +58,4 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> 
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.experiment')

@@ -17,18 +17,18 @@ does.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import random
 import socket
-import tempfile
 import threading
 import time
 import urllib.parse
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
+
+from apds_ros2.tools.options import at_least, command_parser, exit_guarded, output_file, positive
 
 
 # --- a flood of malformed requests (also test/shim/test_fuzz_http.py) -----------------------
@@ -302,30 +302,28 @@ def flood_check(host: str, port: int, requests: int = 10000, threads: int = 4,
 
 # --- the command ----------------------------------------------------------------------------
 def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.flood') -> int:
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
-    ap.add_argument('--requests', type=int, default=10000, help='malformed requests (10000)')
-    ap.add_argument('--threads', type=int, default=4, help='client threads (4)')
-    ap.add_argument('--stalled', type=int, default=8,
-                    help='connections left half-sent during the flood (8)')
-    ap.add_argument('--rtf', type=float, default=2.0, help='real-time factor (2, the course)')
+    ap = command_parser(prog, __doc__.split('\n\n')[0])
+    ap.add_argument('--requests', type=at_least(1, 1_000_000), default=10000,
+                    help='malformed requests, 1..1e6 (10000)')
+    ap.add_argument('--threads', type=at_least(1, 64), default=4, help='client threads, 1..64 (4)')
+    ap.add_argument('--stalled', type=at_least(0, 64), default=8,
+                    help='connections left half-sent during the flood, 0..64 (8)')
+    ap.add_argument('--rtf', type=positive, default=2.0,
+                    help='real-time factor, at most 100 (2, the course)')
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--json', default='', help='also write the figures here')
+    ap.add_argument('--json', type=output_file, default='', help='also write the figures here')
     args = ap.parse_args(argv)
-    if not (1 <= args.requests <= 1_000_000 and 1 <= args.threads <= 64
-            and 0 <= args.stalled <= 64 and 0 < args.rtf <= 100):
-        ap.error('requests 1..1e6, threads 1..64, stalled 0..64, rtf in (0, 100]')
-    from apds_ros2.tools.sim_endpoint import scenario_file, sim_endpoint
-    with tempfile.TemporaryDirectory() as tmp:
-        scenario = scenario_file(Path(tmp) / 'empty.yaml', [], max_time=1e6,
-                                 all_delivered=False)
-        t0 = time.monotonic()
-        with sim_endpoint(scenario=scenario, rtf=args.rtf,
-                          sim_params={'stop_at_end': False}) as ep:
-            figures = flood_check(ep.shim.host, ep.shim.port, args.requests, args.threads,
-                                  args.seed, args.stalled)
-            figures['endpoint'] = ep.shim.stats()
-            figures['sim_world_time_s'] = round(ep.sim.world.time, 3)
-        figures['total_wall_s'] = round(time.monotonic() - t0, 3)
+    if args.rtf > 100:
+        ap.error(f'argument --rtf: must be at most 100, got {args.rtf:g}')
+    from apds_ros2.tools.sim_endpoint import sim_endpoint
+    t0 = time.monotonic()
+    with sim_endpoint(scenario='interactive', rtf=args.rtf,
+                      sim_params={'stop_at_end': False}) as ep:
+        figures = flood_check(ep.shim.host, ep.shim.port, args.requests, args.threads,
+                              args.seed, args.stalled)
+        figures['endpoint'] = ep.shim.stats()
+        figures['sim_world_time_s'] = round(ep.sim.world.time, 3)
+    figures['total_wall_s'] = round(time.monotonic() - t0, 3)
     text = json.dumps(figures, indent=1)
     print(text)
     if args.json:
@@ -334,4 +332,4 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.f
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.flood')

@@ -11,42 +11,21 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-import yaml
-
 from apds_ros2 import constants as c
-from apds_ros2.tools.options import add_algorithm, add_executor, command_parser
-
-# The course simulator's own behaviour: an empty queue that fills from Add to Q and
-# /addRequest, and a clock that never ends.
-INTERACTIVE: dict[str, Any] = {
-    'name': 'interactive',
-    'description': 'The course simulator: empty queue, Add to Q and /addRequest, no end.',
-    'algorithm': c.FCFS,
-    'end': {'all_delivered': False, 'max_time': 1e6},     # the scenario format's longest: 11.5 days
-    'requests': [],
-}
-
-
-def scenario_path(name: str, workdir: Path) -> str:
-    """A scenario file from a name: 'interactive', a shipped scenario's stem, or a path."""
-    if name == 'interactive':
-        path = workdir / 'interactive.yaml'
-        path.write_text(yaml.safe_dump(INTERACTIVE, sort_keys=False))
-        return str(path)
-    from apds_ros2.ecs.scenario import SCENARIO_DIR
-    shipped = SCENARIO_DIR / f'{name}.yaml'
-    if shipped.is_file():
-        return str(shipped)
-    if Path(name).is_file():
-        return str(Path(name).resolve())
-    known = ', '.join(sorted(q.stem for q in SCENARIO_DIR.glob('*.yaml')))
-    raise ValueError(f'--scenario {name!r}: neither a file nor a shipped scenario '
-                     f'(interactive, {known})')
+from apds_ros2.tools.options import (
+    CommandLineError,
+    add_algorithm,
+    add_executor,
+    add_scenario,
+    at_least,
+    check_simulator,
+    command_parser,
+    exit_guarded,
+    positive,
+)
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
@@ -67,19 +46,18 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--host', default=c.SHIM_HOST,
                    help=f'address to bind (default {c.SHIM_HOST}: this machine only; '
                         '0.0.0.0 opens it to the network)')
-    p.add_argument('--port', type=int, default=c.SHIM_PORT,
+    p.add_argument('--port', type=at_least(0, 65535), default=c.SHIM_PORT,
                    help=f'TCP port (default {c.SHIM_PORT}, where course programs look)')
-    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR,
+    p.add_argument('--rtf', type=positive, default=c.COURSE_REAL_TIME_FACTOR,
                    help='simulated seconds per wall second (default 2.0, as the course)')
-    p.add_argument('--scenario', default='interactive',
-                   help="'interactive' (default: empty queue, no end, like the course "
-                        "simulator), a shipped scenario (table1, single, ...) or a YAML file")
+    add_scenario(p, 'interactive', "'interactive' (an empty queue, no end: the course "
+                                   'simulator)')
     add_algorithm(p, "the scenario's")
     p.add_argument('--seed', type=int, default=0, help='seed of the Add to Q generator')
     p.add_argument('--results', default='',
                    help='write the judge\'s results JSON here when the scenario ends')
     add_executor(p)
-    p.add_argument('--duration', type=float, default=math.inf,
+    p.add_argument('--duration', type=positive, default=math.inf,
                    help='stop by itself after this many wall seconds (default: run until '
                         'Ctrl-C)')
     return p
@@ -87,12 +65,11 @@ def parser(prog: str) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     """Run the simulator + endpoint + page; 0 on a clean stop, 2 on a bad option."""
-    p = parser(prog)
-    args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if not (math.isfinite(args.rtf) and args.rtf > 0):
-        p.error('--rtf must be a positive number')
-    if not 0 <= args.port <= 65535:
-        p.error('--port must be 0..65535')
+    args = parser(prog).parse_args(list(sys.argv[1:] if argv is None else argv))
+    sim_params = {'mode': 'realtime', 'real_time_factor': float(args.rtf),
+                  'scenario_file': args.scenario, 'algorithm': args.algorithm,
+                  'results_file': args.results, 'seed': args.seed, 'stop_at_end': False}
+    check_simulator(sim_params)
 
     import rclpy
     from rclpy.context import Context
@@ -104,50 +81,37 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     from apds_ros2.shim.server import ShimServerNode
     from apds_ros2.system.bringup import config_dir
 
-    with tempfile.TemporaryDirectory(prefix='apds-sim-') as tmp:
+    ros_args = ['--ros-args']
+    params = config_dir() / 'ecs_sim.yaml'
+    if params.is_file():
+        ros_args += ['--params-file', str(params)]
+    context = Context()
+    rclpy.init(args=[prog, *ros_args], context=context)
+    nodes: list[Any] = []
+    executor = None
+    try:
         try:
-            scenario = scenario_path(args.scenario, Path(tmp))
-        except ValueError as exc:
-            p.error(str(exc))
-        ros_args = ['--ros-args']
-        params = config_dir() / 'ecs_sim.yaml'
-        if params.is_file():
-            ros_args += ['--params-file', str(params)]
-        context = Context()
-        rclpy.init(args=[prog, *ros_args], context=context)
-        nodes: list[Any] = []
-        executor = None
-        try:
-            sim_params = {'mode': 'realtime', 'real_time_factor': float(args.rtf),
-                          'scenario_file': scenario, 'algorithm': args.algorithm,
-                          'results_file': args.results, 'seed': args.seed,
-                          'stop_at_end': False}
-            try:
-                nodes.append(EcsSimNode(context=context, parameter_overrides=[
-                    Parameter(k, value=v) for k, v in sim_params.items()]))
-                nodes.append(ShimServerNode(context=context, host=args.host, port=args.port))
-            except OSError as exc:
-                print(f'{prog}: cannot serve on {args.host}:{args.port}: {exc.strerror or exc}'
-                      f' (another simulator running? try --port)', file=sys.stderr)
-                return 2
-            except ValueError as exc:
-                print(f'{prog}: {exc}', file=sys.stderr)
-                return 2
-            sim, shim = nodes
-            executor = make_executor(args.executor, context)
-            for node in nodes:
-                executor.add_node(node)
-            _announce(args, shim, sim)
-            _spin(executor, shim, args.duration)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            if executor is not None:
-                executor.shutdown(timeout_sec=1.0)
-            for node in reversed(nodes):
-                node.destroy_node()
-            if context.ok():
-                rclpy.shutdown(context=context)
+            nodes.append(EcsSimNode(context=context, parameter_overrides=[
+                Parameter(k, value=v) for k, v in sim_params.items()]))
+            nodes.append(ShimServerNode(context=context, host=args.host, port=args.port))
+        except OSError as exc:
+            raise CommandLineError(f'--port: cannot serve on {args.host}:{args.port}: '
+                          f'{exc.strerror or exc} (another simulator running?)') from exc
+        sim, shim = nodes
+        executor = make_executor(args.executor, context)
+        for node in nodes:
+            executor.add_node(node)
+        _announce(args, shim, sim)
+        _spin(executor, shim, args.duration)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for node in reversed(nodes):
+            node.destroy_node()
+        if context.ok():
+            rclpy.shutdown(context=context)
     print('stopped.', flush=True)
     return 0
 
@@ -180,4 +144,4 @@ def _spin(executor: Any, shim: Any, duration: float) -> None:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.sim')

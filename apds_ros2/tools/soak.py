@@ -25,7 +25,6 @@ bring it back. Exit status 0 when every audit held and every package was deliver
 
 from __future__ import annotations
 
-import argparse
 import json
 import random
 import sys
@@ -38,6 +37,16 @@ from typing import Any
 from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.ecs import world as w
+from apds_ros2.tools.options import (
+    at_least,
+    command_parser,
+    exit_guarded,
+    kills,
+    non_negative,
+    output_file,
+    positive,
+    scenario_argument,
+)
 
 HOUSES = (1, 2, 3)
 
@@ -363,30 +372,31 @@ def _summary(where: str, audit: Audit, packages: int, results: dict[str, Any], w
 
 
 def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.soak') -> int:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
-    p.add_argument('--packages', type=int, default=1000)
+    p = command_parser(prog, __doc__.split('\n\n')[0])
+    p.add_argument('--packages', type=at_least(1), default=1000)
     p.add_argument('--seed', type=int, default=1)
-    p.add_argument('--gap', type=float, default=60.0, help='mean s between arrivals')
-    p.add_argument('--switch-every', type=float, default=0.0,
+    p.add_argument('--gap', type=positive, default=60.0, help='mean s between arrivals')
+    p.add_argument('--switch-every', type=non_negative, default=0.0,
                    help='s between FCFS/EDF switches (0: none)')
     p.add_argument('--ros', action='store_true', help='over the real ROS graph (lockstep)')
-    p.add_argument('--scenario', default='',
-                   help='--ros: run this scenario (JSON or YAML file) instead of random packages')
-    p.add_argument('--kill', default='',
+    p.add_argument('--scenario', type=scenario_argument, default=None,
+                   help='--ros: run this scenario (a shipped one or a JSON or YAML file) '
+                        'instead of random packages')
+    p.add_argument('--kill', type=kills, default=[],
                    help='--ros: crash nodes at these simulated times, e.g. 30:ds,75:active_ss')
-    p.add_argument('--kill-every', type=float, default=0.0,
+    p.add_argument('--kill-every', type=non_negative, default=0.0,
                    help='--ros: crash agv, the active SS, the idle SS, ds in turn, every so '
                         'many simulated s (0: none)')
-    p.add_argument('--press-every', type=float, default=0.0,
+    p.add_argument('--press-every', type=non_negative, default=0.0,
                    help='--ros: press Set EDF / Set FIFO (/ecs/set_edf, /ecs/set_fcfs) in turn '
                         'every so many simulated s (0: none)')
     p.add_argument('--controller', default=controllers.SPEC, choices=controllers.NAMES,
                    help='the AGV controller (docs/agv.md)')
-    p.add_argument('--json', default='', help='also write the figures here')
+    p.add_argument('--json', type=output_file, default='', help='also write the figures here')
     a = p.parse_args(argv)
-    faults = Faults(kills=[(float(t), name) for t, name in
-                           (item.split(':') for item in a.kill.split(',') if item)],
-                    kill_every=a.kill_every, press_every=a.press_every)
+    if not a.ros and (a.scenario or a.kill or a.kill_every or a.press_every):
+        p.error('--scenario, --kill, --kill-every and --press-every need --ros')
+    faults = Faults(kills=a.kill, kill_every=a.kill_every, press_every=a.press_every)
     if a.ros and (faults.kills or faults.kill_every):
         from apds_ros2.system.bringup import enable_late_joiners
         enable_late_joiners()     # before the first DDS participant: respawns late in a run
@@ -411,4 +421,4 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.soak')

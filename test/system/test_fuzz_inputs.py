@@ -112,7 +112,7 @@ def test_a_scenario_file_runs_or_is_refused_naming_file_and_field(tmp_path_facto
 @pytest.mark.unit
 @pytest.mark.parametrize(('text', 'problem'), [
     ('end: {max_time: 10}\nstart: {x: 1' + '0' * 400 + ', y: 1, theta: 0}',
-     'cannot be read as a scenario: OverflowError'),
+     'start.x: must be a finite number, got an integer of 1329 bits'),
     ('end: {max_time: 10}\nrandom: {count: 4294967296}', 'more than the 100000'),
     ('[' * 20000 + ']' * 20000, 'nested deeper than a scenario can be (20000 brackets'),
     ('a:\n' + ''.join(' ' * (2 * i) + f'k{i}:\n' for i in range(1, 200)), 'nested deeper'),
@@ -126,9 +126,7 @@ def test_a_scenario_file_runs_or_is_refused_naming_file_and_field(tmp_path_facto
 def test_scenario_defects_found_by_fuzzing_are_refused_at_start(tmp_path, text, problem):
     """Each of these once crashed the simulator with a traceback, hung it (four billion
     random requests; minutes in the YAML parser for 20 000 nested brackets), or started a run
-    whose requests were refused mid-run so that it could never complete. The parser itself
-    (scenario.py) still raises OverflowError on the first; the simulator's start checks name
-    the file."""
+    whose requests were refused mid-run so that it could never complete."""
     path = tmp_path / 'bad.yaml'
     path.write_text(text)
     with pytest.raises(ScenarioError) as err:
@@ -137,11 +135,19 @@ def test_scenario_defects_found_by_fuzzing_are_refused_at_start(tmp_path, text, 
 
 
 @pytest.mark.unit
-def test_the_parser_defects_are_still_there_for_its_owner():
-    """Reported, not fixed here (apds_ros2/ecs/scenario.py is another engineer's): a number
-    too large for a float is not a ScenarioError."""
-    with pytest.raises(OverflowError):
-        parse_scenario({'end': {'max_time': 10}, 'start': {'x': 10 ** 400, 'y': 1, 'theta': 0}})
+@pytest.mark.parametrize('big', [10 ** 400, -(10 ** 400), 10 ** 5000],
+                         ids=['1e400', '-1e400', '1e5000'])
+def test_a_number_too_large_for_a_float_is_refused_naming_the_field(big):
+    """The parser itself (not only the simulator's start checks) refuses an integer no float
+    can hold, naming the field, without printing it (Python refuses to print an int of over
+    4,300 digits)."""
+    with pytest.raises(ScenarioError, match=r'^<scenario>: start\.x: must be a finite number, '
+                                            r'got an integer of \d+ bits$'):
+        parse_scenario({'end': {'max_time': 10}, 'start': {'x': big, 'y': 1, 'theta': 0}})
+    with pytest.raises(ScenarioError, match=r'end\.max_time: must be a finite number'):
+        parse_scenario({'end': {'max_time': big}})
+    ok = parse_scenario({'end': {'max_time': 10}, 'start': {'x': 10 ** 20, 'y': 1, 'theta': 0}})
+    assert ok.start == (1e20, 1.0, 0.0)
 
 
 @pytest.mark.unit
