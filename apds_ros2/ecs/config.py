@@ -87,15 +87,13 @@ def scenario_path(name: str) -> Path:
     problem, listing the shipped names) for anything else."""
     if not name:
         return DEFAULT_SCENARIO
-    path = Path(name)
-    try:
-        if path.is_file():
-            return path
-    except OSError:               # a name too long for the file system is no file
-        pass
     shipped = SCENARIO_DIR / f'{name.removesuffix(".yaml")}.yaml'
-    if '/' not in name and shipped.is_file():
-        return shipped
+    for path in (Path(name), *(() if '/' in name else (shipped,))):
+        try:
+            if path.is_file():
+                return path
+        except OSError:           # a name too long for the file system is no file
+            pass
     raise ValueError(f'no such file or shipped scenario: {name!r} (shipped: '
                      f'{", ".join(shipped_scenarios())})')
 

@@ -230,6 +230,15 @@ def parse_scenario(data: Any, source: str = '<scenario>', name: str = 'scenario'
         switches=tuple(switches), random=batch, start=start, source=source)
 
 
+def find_scenario(name: str | Path) -> Path:
+    """``config.scenario_path`` (a shipped name, a file, '' = Table 1), refusing with a
+    ScenarioError."""
+    try:
+        return scenario_path(str(name))
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from exc
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
@@ -337,10 +346,7 @@ def load_inputs(cfg: SimConfig) -> tuple[Track, Scenario]:
     except (OSError, LookupError, TypeError, ValueError, OverflowError, RecursionError) as exc:
         raise ConfigError(f"parameter 'track_file': {cfg.track_file}: cannot be used as a "
                           f'track: {type(exc).__name__}: {exc}') from exc
-    try:
-        path = scenario_path(cfg.scenario_file)
-    except ValueError as exc:
-        raise ScenarioError(str(exc)) from exc
+    path = find_scenario(cfg.scenario_file)
     if path.is_file() and path.stat().st_size > MAX_SCENARIO_BYTES:
         raise ScenarioError(f'{path}: {path.stat().st_size} bytes, more than the '
                             f'{MAX_SCENARIO_BYTES} a scenario may have')

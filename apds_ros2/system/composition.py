@@ -26,10 +26,10 @@ from apds_ros2.agv import controllers
 from apds_ros2.agv import machine as agv
 from apds_ros2.delivery import machine as ds
 from apds_ros2.ecs.scenario import (
-    DEFAULT_SCENARIO,
     Scenario,
     ScenarioRunner,
     check_against_track,
+    find_scenario,
     load_scenario,
     parse_scenario,
 )
@@ -43,7 +43,7 @@ from apds_ros2.track.geometry import Track, default_track, load_track
 class OfflineOptions:
     """What a pure run takes; defaults are those of config/apds.yaml and config/ecs_sim.yaml."""
 
-    scenario: str | dict = ''          # a path, a parsed YAML mapping, or '' for Table 1
+    scenario: str | dict = ''          # a shipped name, a path, a parsed mapping; '' Table 1
     algorithm: str = ''                # '' = the scenario's
     track_file: str = ''
     agv: agv.AgvParams = field(default_factory=agv.AgvParams)
@@ -56,12 +56,13 @@ class OfflineOptions:
 
 
 def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
-    """A Scenario from a path, a parsed mapping, a Scenario, or '' for Table 1."""
+    """A Scenario from a shipped name, a path, a parsed mapping, a Scenario, or '' for
+    Table 1."""
     if isinstance(spec, Scenario):
         return spec
     if isinstance(spec, dict):
         return parse_scenario(spec, source='<offline>', name=str(spec.get('name', 'offline')))
-    return load_scenario(spec or DEFAULT_SCENARIO)
+    return load_scenario(find_scenario(spec))      # a shipped name, a file, '' = Table 1
 
 
 SchedulerFactory = Callable[[str], SchedulerMachine]   # algorithm -> its SS machine

@@ -147,9 +147,9 @@ def demo(argv: Sequence[str]) -> int:
         algorithms.append(value)
     if not algorithms:
         p.error('--algorithms names no algorithm')
+    for alg in algorithms:          # refused before anything is made
+        run_options(args, alg, str(Path(args.out) / f'sim-{alg}.json'), results_option='--out')
     out = output_folder(args.out)
-    for alg in algorithms:
-        run_options(args, alg, str(out / f'sim-{alg}.json'), results_option='--out')
     from apds_ros2.report import table
     from apds_ros2.report.graph import GraphCapture, missing
     from apds_ros2.system.bringup import run_once

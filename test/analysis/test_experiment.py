@@ -18,6 +18,7 @@ from apds_ros2.system.composition import Composition
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.tools import epsilon as eps_cli
 from apds_ros2.tools import experiment as ex_cli
+from apds_ros2.tools.options import CommandLineError
 
 TINY = ex.Settings(workloads=3, packages=4, seed=5, model='table')
 
@@ -53,7 +54,23 @@ def test_tiny_experiment_writes_its_files(tiny):
     assert (out / 'experiment.png').stat().st_size > 10_000
     assert len(doc['workloads']) == 3
     s = doc['summary']
-    assert s['workloads'] == 3 and 0 <= s['differ'] <= 3
+    assert s['workloads'] == 3
+    # FCFS serves in arrival order (ties by id); the count of workloads where EDF chose
+    # another order is the summary's, in the report's words; where the orders agree the
+    # simulated runs are the same run.
+    differ = 0
+    for w in doc['workloads']:
+        arrival = [p['id'] for p in sorted(w['packages'], key=lambda p: (p['arrival'], p['id']))]
+        fcfs, edf = w['policies']['FCFS'], w['policies']['EDF']
+        assert fcfs['order'] == arrival, w['index']
+        assert w['differ'] == (edf['order'] != arrival)
+        differ += w['differ']
+        if not w['differ']:
+            assert (fcfs['max_lateness'], fcfs['makespan']) == (edf['max_lateness'],
+                                                                edf['makespan'])
+    assert s['differ'] == differ
+    assert all(sum(h.values()) == differ for h in s['fcfs_vs_edf'].values())
+    assert f"different orders on {differ} of 3 workloads" in (out / 'summary.md').read_text()
     for name in ex.POLICIES:
         assert set(s['stats'][name]) == set(ex.METRICS)
 
@@ -151,5 +168,5 @@ def test_epsilon_main_writes_its_files(tmp_path):
     doc = json.loads((tmp_path / 'epsilon.json').read_text())
     assert [(r['eps1'], r['eps2']) for r in doc['drive']] == [(7.0, 10.0), (10.0, 10.0)]
     assert (tmp_path / 'epsilon.md').read_text().startswith('# eps1 and eps2')
-    with pytest.raises(SystemExit):
+    with pytest.raises(CommandLineError, match=r"argument --pairs: '10/7': need 0 < eps1"):
         eps_cli.main(['--pairs', '10/7'])

@@ -277,7 +277,7 @@ def test_the_bridge_command_takes_the_shared_node_options():
     """./apds bridge's executor, controller, turn clock and algorithm are the ones every
     command running the nodes takes (tools/options.py), with the same defaults and checks."""
     from apds_ros2.tools.bridge import parser
-    from apds_ros2.tools.options import agv_overrides
+    from apds_ros2.tools.options import CommandLineError, agv_overrides
     args = parser('apds bridge').parse_args([])
     assert (args.executor, args.controller, args.turn_clock, args.algorithm) == (
         'events', 'spec', 'state', '')
@@ -286,5 +286,5 @@ def test_the_bridge_command_takes_the_shared_node_options():
     assert agv_overrides(args) == {'turn_clock': 'run', 'controller': 'tracker'}
     for bad in (['--controller', 'pid'], ['--turn-clock', 'wall'], ['--executor', 'multi'],
                 ['--algorithm', 'SJF']):
-        with pytest.raises(SystemExit):
+        with pytest.raises(CommandLineError, match=bad[0]):
             parser('apds bridge').parse_args(bad)

@@ -73,7 +73,7 @@ def test_the_cli_uses_it(capsys):
     for text, why in REFUSED:
         if ',' in text or not text.strip():
             continue      # a blank entry of the comma list is skipped, not refused
-        with pytest.raises(SystemExit) as exit_:
-            cli.demo(['--algorithms', f'FCFS,{text}', '--out', '/nonexistent/never'])
-        assert exit_.value.code == 2
-        assert why in capsys.readouterr().err, text
+        assert cli.main(['demo', '--algorithms', f'FCFS,{text}', '--out', '/nonexistent/never']
+                        ) == 2
+        err = capsys.readouterr().err
+        assert why in err and err.startswith('./apds demo: --algorithms: '), text
