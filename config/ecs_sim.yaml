@@ -1,10 +1,11 @@
 # Parameters of the ECS simulator node (apds_ros2.ecs.node, docs/simulator.md).
 # Use: ecs_sim --ros-args --params-file config/ecs_sim.yaml
-# The values here are the node's defaults; test/test_ecs_config.py keeps the two in step.
+# The values here are the node's defaults (apds_ros2/ecs/config.py PARAMETERS);
+# test/ecs/test_ecs_node.py and test/system/test_description.py keep the two in step.
 ecs_sim:
   ros__parameters:
     track_file: ''            # '' = the course track, apds_ros2/data/course_track.yaml
-    scenario_file: ''         # '' = Table 1, apds_ros2/data/scenarios/table1.yaml
+    scenario_file: ''         # '' = Table 1; a shipped name (one_per_house, ...) or a file
     algorithm: ''             # FCFS | EDF | '' = the scenario's
     mode: lockstep            # lockstep | realtime
     real_time_factor: 2.0     # realtime: sim seconds per wall second (the course: 2.0)

@@ -8,9 +8,10 @@ test where a module mixes kinds:
 * ``graph``: real rclpy nodes over real DDS in the test's process.
 * ``system``: whole runs: the bringup, offline runs of a whole workload, subprocesses, several
   processes, a browser.
-* ``fuzz``: property tests (hypothesis). A long pure one (thousands of cases) is ``fuzz``
-  alone, a quick pure one ``unit`` too, one over DDS ``graph`` too. APDS_FUZZ_SCALE scales
-  the bridge's case counts.
+* ``fuzz``: property tests (hypothesis), every one fixed-seed (kit/fuzz.py). A long pure one
+  (thousands of cases) is ``fuzz`` alone, a quick pure one ``unit`` too, one over DDS
+  ``graph`` too. APDS_FUZZ_SCALE scales their case counts; APDS_FUZZ_REPORT=file writes the
+  cases each ran (bench/bench_fuzz.py).
 * ``slow``: a minute or more each (Table 1 through the bridge, the long fault schedule).
 
 ``-m 'not slow'`` leaves the slow ones out, ``-m 'unit or fuzz'`` runs everything pure; CI
@@ -24,10 +25,19 @@ import os
 from collections.abc import Iterator
 
 import pytest
+from kit import fuzz
 from kit.ros import Spinner, ros_context
 from rclpy.context import Context
 
 WHERE = ('unit', 'graph', 'system')   # where a test runs: exactly one, or none if pure fuzz
+fuzz.load_profile()                   # before the test modules: every property test fixed-seed
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """APDS_FUZZ_REPORT=file: each property test's cases, as run, written there (kit.fuzz)."""
+    if os.environ.get(fuzz.REPORT):
+        config.pluginmanager.register(fuzz.CaseCounter(os.environ[fuzz.REPORT]),
+                                      'apds_fuzz_cases')
 
 
 @pytest.fixture(scope='session', autouse=True)
@@ -39,16 +49,18 @@ def _isolated_dds() -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Fail the collection if a test has no kind, or two places to run."""
-    wrong = []
+    """Fail the collection if a test has no kind, or two places to run, or is a property test
+    without a fixed seed or the fuzz marker."""
+    wrong = fuzz.unseeded(items)
     for item in items:
         where = [k for k in WHERE if item.get_closest_marker(k)]
-        fuzz = item.get_closest_marker('fuzz') is not None
-        if len(where) > 1 or not (where or fuzz):
-            wrong.append(f'{item.nodeid}: {where + ["fuzz"] * fuzz or "no kind"}')
+        marked = item.get_closest_marker('fuzz') is not None
+        if len(where) > 1 or not (where or marked):
+            wrong.append(f'{item.nodeid}: {where + ["fuzz"] * marked or "no kind"}')
     if wrong:
         raise pytest.UsageError('each test needs one of the markers unit, graph, system (and '
-                                'fuzz alone for a pure property test):\n  '
+                                'fuzz alone for a pure property test), and each property test '
+                                'a fixed seed and the fuzz marker:\n  '
                                 + '\n  '.join(wrong[:20]))
 
 

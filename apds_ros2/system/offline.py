@@ -1,7 +1,7 @@
 """A whole APDS run with no ROS: the one composition (system/composition.py) run to its end,
-giving the simulator's lockstep results byte for byte at a fraction of the cost. This is the
-ceiling the ROS graph is measured against (bench/), and what the many-workload experiment
-runs on.
+giving the simulator's lockstep results byte for byte at a fraction of the cost
+(test/system/test_composition.py and test_e2e.py compare the two). This is the ceiling the
+ROS graph is measured against (bench/), and what the many-workload experiment runs on.
 """
 
 from __future__ import annotations

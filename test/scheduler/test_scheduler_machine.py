@@ -27,7 +27,7 @@ from apds_ros2.scheduler.policies import (
 
 pytestmark = pytest.mark.unit
 
-FAST = settings(max_examples=examples(150), deadline=None, database=None)
+FAST = settings(max_examples=examples(150), deadline=None, derandomize=True)
 
 
 def pkg(pid: int, deadline: float = 100.0, house: int = 1, delivery_time: float = 1.0,

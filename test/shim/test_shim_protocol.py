@@ -155,7 +155,7 @@ def test_queue_round_trip_and_reply_aliases():
 
 
 @pytest.mark.fuzz
-@settings(max_examples=examples(300), deadline=None)
+@settings(max_examples=examples(300), deadline=None, derandomize=True)
 @given(topic=st.sampled_from(sorted(t for t in T if T[t].writable)),
        name=st.sampled_from(['Float64', 'std_msgs/Float64', 'Dictionary', 'String',
                              'nav_msgs/Delivery', 'Int64', 'Bogus', '']),

@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
-from kit.fuzz import examples
+from kit.fuzz import examples, note
 from kit.synthetic import HOUSES, PICKUP, write_course_like_track
 from kit.waits import wait_until as kit_wait
 from lifecycle_msgs.msg import State
@@ -460,6 +460,7 @@ def test_course_topics_into_the_simulator(context, spinning, tmp_path):
         request=PackageRequest(house_number=2, delivery_time=math.nan, deadline=500.0)))
     assert not bad.accepted and bad.reason.startswith('delivery_time must be a finite')
     figures = oracle.figures
+    note(batches=sent['batches'], steps=len(driver.log), **figures)
     print(f'\n[fuzz topics] {sent["batches"]} batches, {len(driver.log)} steps: ' + ', '.join(
         f'{t} {f["accepted"]} accepted / {f["refused"]} refused' for t, f in figures.items()))
     for topic in (c.ADD_REQUEST, c.PICKUP, c.DELIVERED):
@@ -499,6 +500,7 @@ def test_a_burst_of_requests_is_answered_to_the_last(context, tmp_path):
                 seen, quiet_since = len(answered()), time.monotonic()
         deadlines = [sim.world.packages[e.package_id].deadline for e in answered()]
         assert deadlines == [float(i) for i in range(FLOOD)], (len(deadlines), deadlines[:3])
+        note(sent=FLOOD, answered_in_order=len(deadlines))
     finally:
         executor.shutdown(timeout_sec=1)
         sim.destroy_node()
@@ -546,6 +548,7 @@ def test_malformed_messages_never_reach_the_rules(context, spinning, tmp_path):
     wait_until(lambda: sim.world.time > before + 1.0, 'more steps')
     # Random bytes may decode as some PackageRequest; each such one was judged like any other.
     assert all(e.topic in good and e.reason for e in events if e.kind == SimEvent.KIND_REFUSED)
+    note(sent=sent, refused_by_the_sender=refused_by_rmw)
     print(f'\n[fuzz raw] {sent} malformed messages sent, {refused_by_rmw} refused by the RMW '
           f'at the sender; {len(events) - 1} judged')
 
@@ -629,6 +632,7 @@ def test_algorithm_topic_into_the_manager(context, spinning):
     batch()
     time.sleep(0.2)
     assert len(refusals) == figures['refused'] == manager.refused_algorithms
+    note(**figures)
     print(f'\n[fuzz /algorithm] {sum(figures.values())} values: {figures["refused"]} refused, '
           f'{figures["switched"]} switched, {figures["unchanged"]} accepted unchanged')
     assert sum(figures.values()) >= examples(2000) and figures['switched'] > 0
