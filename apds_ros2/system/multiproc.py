@@ -38,9 +38,7 @@ This module is the command line and the names callers import:
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -57,6 +55,7 @@ from apds_ros2.system.processes import (
     log_times,
 )
 from apds_ros2.system.supervisor import MultiprocError, MultiprocRun, run_processes
+from apds_ros2.tools.options import add_scenario, command_parser, exit_guarded, kills, positive
 
 __all__ = ['LAUNCHERS', 'SUPERVISOR', 'MultiprocError', 'MultiprocRun', 'ProcessOptions',
            'ProcessRecord', 'Restart', 'SupervisorNode', 'commands', 'event_mark',
@@ -65,10 +64,10 @@ __all__ = ['LAUNCHERS', 'SUPERVISOR', 'MultiprocError', 'MultiprocRun', 'Process
 
 def main(argv: Sequence[str] | None = None,
          prog: str = 'python -m apds_ros2.system.multiproc') -> int:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
+    p = command_parser(prog, __doc__.split('\n\n')[0])
     p.add_argument('--mode', choices=c.MODES, default=c.LOCKSTEP)
-    p.add_argument('--rtf', type=float, default=c.COURSE_REAL_TIME_FACTOR)
-    p.add_argument('--scenario', default='', help='scenario YAML (default: Table 1)')
+    p.add_argument('--rtf', type=positive, default=c.COURSE_REAL_TIME_FACTOR)
+    add_scenario(p)
     p.add_argument('--algorithm', choices=c.ALGORITHMS, default='')
     p.add_argument('--results', default='', help='keep the results file here')
     p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR)
@@ -83,7 +82,7 @@ def main(argv: Sequence[str] | None = None,
     p.add_argument('--respawn-limit', type=int, default=3, help='restarts per node (default 3)')
     p.add_argument('--respawn-delay', type=float, default=0.0,
                    help='wall s between a process ending and its restart (default 0)')
-    p.add_argument('--kill', default='',
+    p.add_argument('--kill', type=kills, default=[],
                    help=f'SIGKILL nodes at these simulated times, e.g. 15:ds,85:agv '
                         f'(nodes: {", ".join(d.MANAGED_NAMES)})')
     p.add_argument('--heartbeat', type=float, default=0.0,
@@ -92,14 +91,13 @@ def main(argv: Sequence[str] | None = None,
                    help="the simulator's lockstep_ack_timeout, wall s (default: its own)")
     p.add_argument('--figures', default='', help='write the fault figures (JSON) here')
     args = p.parse_args(argv)
-    kills = [(float(t), node) for t, node in
-             (item.split(':') for item in args.kill.split(',') if item)]
+    planned = args.kill
     run = run_processes(ProcessOptions(
         mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
         algorithm=args.algorithm, results_file=args.results, executor=args.executor,
         log_dir=args.log_dir, timeout=args.timeout, launcher=args.launcher,
         start_timeout=args.start_timeout, respawn=args.respawn,
-        respawn_limit=args.respawn_limit, respawn_delay=args.respawn_delay, kills=kills,
+        respawn_limit=args.respawn_limit, respawn_delay=args.respawn_delay, kills=planned,
         manager_overrides={'heartbeat_period': args.heartbeat} if args.heartbeat else {},
         sim_overrides={'lockstep_ack_timeout': args.ack_timeout} if args.ack_timeout else {}))
     r = run.results
@@ -109,7 +107,7 @@ def main(argv: Sequence[str] | None = None,
     for rec in run.processes:
         print(f'  {rec.node:<24} pid {rec.pid:<7} {rec.ended_by:<7} rc {rec.returncode!s:<4} '
               f'peak RSS {rec.maxrss_kib / 1024:6.1f} MiB  CPU {rec.cpu_s:6.2f} s')
-    if run.restarts or kills:
+    if run.restarts or planned:
         figures = run.figures()
         print(json.dumps(figures, indent=1))
         if args.figures:
@@ -118,4 +116,4 @@ def main(argv: Sequence[str] | None = None,
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.system.multiproc')

@@ -193,7 +193,8 @@ def test_a_parser_refusal_is_an_exception_not_an_exit():
     ['-m', 'apds_ros2.tools.cli', 'run', '--mode', 'realtime', '--rtf', '-1'],
     ['-m', 'apds_ros2.tools.soak', '--ros', '--kill', '30ds'],
     ['-m', 'apds_ros2.tools.sim', '--port', '-1'],
-], ids=['demo', 'run', 'soak-module', 'sim-module'])
+    ['-m', 'apds_ros2.system.multiproc', '--kill', '3ds'],
+], ids=['demo', 'run', 'soak-module', 'sim-module', 'multiproc'])
 def test_a_refusal_in_a_process_is_one_line_and_status_2(argv, tmp_path):
     proc = subprocess.run([sys.executable, *argv], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)
