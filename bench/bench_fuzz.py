@@ -7,6 +7,7 @@ between its ``<!-- figures:fuzz -->`` markers.
 
     python bench/bench_fuzz.py --out bench/results --docs     # scale 1: the quoted figures
     python bench/bench_fuzz.py --quick --out out/bench        # scale 0.3 (CI's): a smoke run
+    python bench/bench_fuzz.py --scale 0.01 test/system/test_fuzz_inputs.py   # some tests
 
 Exit status 1 when a property test failed or a property test ran no case.
 """
@@ -32,13 +33,14 @@ BEGIN, END = '<!-- figures:fuzz -->', '<!-- /figures -->'
 QUICK_SCALE = 0.3              # CI's: some properties need that many cases to tell
 
 
-def run_suite(scale: float) -> tuple[int, dict[str, Any]]:
-    """``./apds test -m fuzz`` at ``scale`` (its own DDS domain); pytest's status, the report."""
+def run_suite(scale: float, paths: list[str]) -> tuple[int, dict[str, Any]]:
+    """``./apds test -m fuzz [paths]`` at ``scale`` (its own DDS domain); pytest's status and
+    the report."""
     with tempfile.TemporaryDirectory(prefix='apds-fuzz-') as tmp:
         report = Path(tmp) / 'cases.json'
         env = {**os.environ, 'APDS_FUZZ_SCALE': f'{scale:g}', 'APDS_FUZZ_REPORT': str(report)}
         rc = subprocess.run(['bash', str(ROOT / 'scripts' / 'run_tests.sh'), '-m', 'fuzz', '-q',
-                             '-p', 'no:cacheprovider'], cwd=ROOT, env=env).returncode
+                             '-p', 'no:cacheprovider', *paths], cwd=ROOT, env=env).returncode
         return rc, (json.loads(report.read_text()) if report.is_file() else {'tests': {}})
 
 
@@ -131,10 +133,14 @@ def main(argv: list[str] | None = None, prog: str = 'python bench/bench_fuzz.py'
     p.add_argument('--scale', type=positive, default=None,
                    help='APDS_FUZZ_SCALE (default 1: the case counts the docs quote)')
     p.add_argument('--docs', action='store_true',
-                   help=f'also write the table into {DOCS.relative_to(ROOT)}')
+                   help=f'also write the table into {DOCS.relative_to(ROOT)} (every test only)')
+    p.add_argument('paths', nargs='*', metavar='test',
+                   help='only these test files or ids (default: every property test)')
     args = p.parse_args(argv)
+    if args.docs and args.paths:
+        p.error('argument --docs: the docs quote every property test; name no test')
     scale = args.scale or (QUICK_SCALE if args.quick else 1.0)
-    rc, report = run_suite(scale)
+    rc, report = run_suite(scale, args.paths)
     tests = report.get('tests', {})
     cmd = ' '.join(['python bench/bench_fuzz.py', *(argv if argv is not None else sys.argv[1:])])
     by_module: dict[str, int] = defaultdict(int)

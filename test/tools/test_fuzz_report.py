@@ -122,3 +122,23 @@ def test_the_report_counts_each_property_test_as_it_ran(tmp_path):
     assert algorithm['derandomize'] and algorithm['outcome'] == 'passed'
     [stateful] = [r for t, r in runs.items() if t.startswith(tests[1])]
     assert stateful['cases'] == stateful['max_examples'] == 1            # 250 x 0.002, >= 1
+
+
+@pytest.mark.system
+def test_bench_fuzz_writes_its_result(tmp_path):
+    """bench/bench_fuzz.py on one module at a small scale: fuzz.json as the bench frame writes
+    it, each property's cases from the statistics, exit 0."""
+    out = tmp_path / 'out'
+    proc = subprocess.run([sys.executable, 'bench/bench_fuzz.py', '--scale', '0.002', '--out',
+                           str(out), 'test/system/test_fuzz_inputs.py'], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    doc = json.loads((out / 'fuzz.json').read_text())
+    assert doc['command'] == ('python bench/bench_fuzz.py --scale 0.002 --out '
+                              f'{out} test/system/test_fuzz_inputs.py')
+    tests = doc['runs'][0]['tests']
+    algorithm = tests['test/system/test_fuzz_inputs.py::'
+                      'test_algorithm_values_are_exactly_fcfs_edf_or_fifo']
+    assert algorithm['cases'] == 20 and doc['runs'][0]['scale'] == 0.002
+    assert doc['figures'][0]['value'] == sum(t.get('cases', 0) for t in tests.values())
+    assert (out / 'fuzz.md').read_text().startswith('## Property tests: the cases run')
