@@ -262,7 +262,8 @@ def write_result(out: str | Path, name: str, result: dict[str, Any], markdown: s
     check_result(result)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result = {**result, 'name': name, 'command': command_line(), 'commit': commit(),
+    result = {**result, 'name': name, 'command': result.get('command') or command_line(),
+              'commit': commit(),
               'machine': machine(), 'markdown': markdown}
     (out / f'{name}.json').write_text(json.dumps(result, indent=1, sort_keys=True) + '\n')
     (out / f'{name}.md').write_text(markdown)
@@ -369,9 +370,9 @@ def under_load(target: float, settle_s: float = 150.0) -> contextlib.AbstractCon
 
 
 def main(argv: Sequence[str] | None = None, prog: str = './apds bench') -> int:
-    p = argparse.ArgumentParser(
-        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=__doc__.split('\n\n')[0],
+    from apds_ros2.tools.options import command_parser, output_folder
+    p = command_parser(
+        prog, __doc__.split('\n\n')[0],
         epilog='benchmarks:\n' + '\n'.join(f'  {n:<10} {s}' for n, (_, s) in BENCHES.items()))
     p.add_argument('names', nargs='*', metavar='name', help='benchmarks to run (default: all)')
     p.add_argument('--out', default=str(DEFAULT_OUT),
@@ -391,12 +392,12 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds bench') -> int:
         return figures.main(['--check'] if args.check else [])
     unknown = [n for n in args.names if n not in BENCHES]
     if unknown:
-        p.error(f'unknown benchmark(s) {", ".join(unknown)}; choose from {", ".join(BENCHES)}')
+        p.error(f'argument name: unknown benchmark(s) {", ".join(unknown)}; choose from '
+                f'{", ".join(BENCHES)}')
     if not 0 <= args.load <= 64:
-        p.error(f'--load {args.load:g}: give a load average between 0 and 64')
+        p.error(f'argument --load: {args.load:g}: give a load average between 0 and 64')
     names = args.names or list(BENCHES)
-    out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out).resolve()
     with contextlib.suppress(ValueError):      # as given from the root: the results' commands
         out = out.relative_to(ROOT)
     domain = claim_domain()

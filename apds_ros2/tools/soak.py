@@ -31,7 +31,6 @@ delivered once and, with no faults, the ROS run equals the offline one.
 
 from __future__ import annotations
 
-import argparse
 import json
 import random
 import shlex
@@ -44,6 +43,17 @@ from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.ecs import world as w
 from apds_ros2.tools.bench import figure, figures_table, load_now, measured, write_result
+from apds_ros2.tools.options import (
+    at_least,
+    command_parser,
+    exit_guarded,
+    kills,
+    non_negative,
+    output_file,
+    output_folder,
+    positive,
+    scenario_argument,
+)
 from apds_ros2.tools.soak_books import Audit, AuditError, first_difference
 from apds_ros2.tools.soak_ros import Faults, run_ros
 
@@ -214,51 +224,36 @@ def report(out: dict[str, Any], command: str, dest: Path, load_at_start: float) 
                              'runs': [measured(out, load_at_start)]}, md)
 
 
-def _kills(text: str) -> list[tuple[float, str]]:
-    """``--kill`` '30:ds,75:active_ss' -> [(30.0, 'ds'), (75.0, 'active_ss')]."""
-    kills = []
-    for item in filter(None, text.split(',')):
-        at, _, name = item.partition(':')
-        kills.append((float(at), name))
-        if not name:
-            raise ValueError(item)
-    return kills
-
-
 def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.soak') -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0])
-    p.add_argument('--packages', type=int, default=1000)
+    p = command_parser(prog, __doc__.split('\n\n')[0])
+    p.add_argument('--packages', type=at_least(1), default=1000)
     p.add_argument('--seed', type=int, default=1)
-    p.add_argument('--gap', type=float, default=60.0, help='mean s between arrivals')
-    p.add_argument('--switch-every', type=float, default=0.0,
+    p.add_argument('--gap', type=positive, default=60.0, help='mean s between arrivals')
+    p.add_argument('--switch-every', type=non_negative, default=0.0,
                    help='s between FCFS/EDF switches (0: none)')
     p.add_argument('--ros', action='store_true',
                    help='over the real ROS graph (lockstep), compared with the offline run')
-    p.add_argument('--scenario', default='',
-                   help='run this scenario (JSON or YAML file) instead of random packages')
-    p.add_argument('--kill', default='',
+    p.add_argument('--scenario', type=scenario_argument, default=None,
+                   help='run this scenario (a shipped one or a JSON or YAML file) instead of '
+                        'random packages')
+    p.add_argument('--kill', type=kills, default=[],
                    help='--ros: crash nodes at these simulated times, e.g. 30:ds,75:active_ss')
-    p.add_argument('--kill-every', type=float, default=0.0,
+    p.add_argument('--kill-every', type=non_negative, default=0.0,
                    help='--ros: crash agv, the active SS, the idle SS, ds in turn, every so '
                         'many simulated s (0: none)')
-    p.add_argument('--press-every', type=float, default=0.0,
+    p.add_argument('--press-every', type=non_negative, default=0.0,
                    help='--ros: press Set EDF / Set FIFO (/ecs/set_edf, /ecs/set_fcfs) in turn '
                         'every so many simulated s (0: none)')
     p.add_argument('--controller', default=controllers.SPEC, choices=controllers.NAMES,
                    help='the AGV controller (docs/agv.md)')
-    p.add_argument('--out', default=str(DEFAULT_OUT),
+    p.add_argument('--out', type=output_folder, default=DEFAULT_OUT,
                    help=f'write soak_offline.json / soak_ros.json (and .md) here '
                         f'(default {DEFAULT_OUT})')
-    p.add_argument('--json', default='', help='also write the run\'s figures here, flat')
+    p.add_argument('--json', type=output_file, default='',
+                   help="also write the run's figures here, flat")
     a = p.parse_args(argv)
-    if a.packages < 1:
-        p.error(f'--packages must be at least 1, got {a.packages}')
-    try:
-        kills = _kills(a.kill)
-    except ValueError:
-        p.error(f'--kill wants TIME:NODE[,TIME:NODE...], got {a.kill!r}')
-    faults = Faults(kills=kills, kill_every=a.kill_every, press_every=a.press_every)
+    faults = Faults(kills=a.kill, kill_every=a.kill_every, press_every=a.press_every)
     if faults.any and not a.ros:
         p.error('--kill, --kill-every and --press-every need --ros')
     scenario = make_scenario(a.packages, a.seed, a.gap, a.switch_every)
@@ -270,7 +265,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
         try:
             check_against_track(load_scenario(a.scenario), default_track())
         except ScenarioError as exc:
-            p.error(f'--scenario: {exc}')
+            p.error(f'argument --scenario: {exc}')
         scenario = yaml.safe_load(Path(a.scenario).read_text())
     if a.ros and (faults.kills or faults.kill_every):
         from apds_ros2.system.bringup import enable_late_joiners
@@ -286,7 +281,7 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
     except AuditError as exc:
         print(f'soak FAILED: {exc}', file=sys.stderr)
         return 1
-    report(out, command, Path(a.out), load_at_start)
+    report(out, command, a.out, load_at_start)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1) + '\n')
     if a.ros and not out['equal_to_offline'] and not faults.any:
@@ -297,4 +292,4 @@ def main(argv: list[str] | None = None, prog: str = 'python -m apds_ros2.tools.s
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    exit_guarded(main, 'python -m apds_ros2.tools.soak')

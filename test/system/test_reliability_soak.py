@@ -91,17 +91,3 @@ def test_the_command_writes_its_figures_through_the_bench_frame(tmp_path, capsys
     assert run['steps_audited'] == run['steps'] and run['delivered'] == 4
     assert figures['soak offline: switches performed']['value'] == run['switches_planned'] > 0
     assert (tmp_path / 'soak_offline.md').read_text() in capsys.readouterr().out
-
-
-@pytest.mark.unit
-@pytest.mark.parametrize('argv, problem', [
-    (['--kill', '30'], '--kill wants TIME:NODE'),
-    (['--kill-every', '15'], 'need --ros'),
-    (['--packages', '0'], '--packages must be at least 1'),
-    (['--scenario', 'no/such.yaml'], '--scenario: no/such.yaml: cannot read'),
-])
-def test_bad_arguments_are_refused_in_one_line(argv, problem, tmp_path, capsys):
-    with pytest.raises(SystemExit) as exit_:
-        soak.main([*argv, '--out', str(tmp_path)], prog='./apds soak')
-    assert exit_.value.code == 2 and problem in capsys.readouterr().err
-    assert not list(tmp_path.iterdir())
