@@ -18,13 +18,22 @@ composition) neither ever happens.
 The machine holds its own state (a heap would be costly to copy each tick) but does no I/O
 and reads no clock: ``react(inputs) -> outputs`` is its whole interface, plus snapshots for
 the hand-over between the FCFS and EDF nodes.
+
+Cost of a reaction to a /request message (docs/scheduling.md): the message is the whole ECS
+queue, so reading it is O(n): one pass that takes the ids into a set and two set differences
+against the last message's ids, all in C (``queue_change``). Everything the machine then
+decides and keeps is O(k log n) for k new or withdrawn ids: new ids are found from the end of
+the queue (the ECS appends in arrival order), pushed on the heap; withdrawn ids are removed;
+the recovery checks read only the dispatched packages still queued (one or two), kept as the
+queue changes. Nothing scans or sorts the waiting packages per message.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from operator import attrgetter
 
 from apds_ros2 import constants as c
 from apds_ros2.delivery.machine import Phase
@@ -84,6 +93,48 @@ class SsSnapshot:
     agv_available: bool = False
 
 
+_ID = attrgetter('id')
+
+
+@dataclass(frozen=True)
+class QueueChange:
+    """What a queue message changed against the last one's ids."""
+
+    ids: set[int]                     # the message's ids
+    new: set[int]                     # in the message, not in the last one
+    gone: set[int]                    # in the last one, not in the message
+    repeated: bool                    # an id occurs twice in the message
+
+
+def queue_change(last: set[int], queue: Sequence[Package]) -> QueueChange:
+    """Read a queue message: its id set and the differences with ``last``. O(n) for the n
+    packages of the message (the message is the whole queue), at C speed: no Python loop."""
+    ids = set(map(_ID, queue))
+    return QueueChange(ids, ids - last, last - ids, len(ids) != len(queue))
+
+
+def _in_queue_order(queue: Sequence[Package], wanted: set[int], repeated: bool) -> list[Package]:
+    """The packages of ``queue`` whose ids are ``wanted``, in queue order, the first of a
+    repeated id. Searched from the end, where the ECS appends arrivals: O(k) for k wanted ids
+    at the tail, O(n) at worst (and for a message with a repeated id, scanned whole)."""
+    if not wanted:
+        return []
+    if repeated:
+        found: dict[int, Package] = {}
+        for p in queue:
+            if p.id in wanted and p.id not in found:
+                found[p.id] = p
+        return list(found.values())
+    out = []
+    for p in reversed(queue):
+        if p.id in wanted:
+            out.append(p)
+            if len(out) == len(wanted):
+                break
+    out.reverse()
+    return out
+
+
 @dataclass
 class SchedulerMachine:
     """The SS machine under one policy (``constants.FCFS`` or ``constants.EDF``)."""
@@ -94,9 +145,13 @@ class SchedulerMachine:
     dispatched: set[int] = field(default_factory=set)
     order: HeapOrder = field(init=False)
     ds: DsView | None = None            # the DS's latest status
-    seen: tuple[Package, ...] = ()      # the latest ECS queue, unchecked
+    seen: Sequence[Package] = ()        # the latest ECS queue, unchecked (as received)
     sent_at: dict[int, float] = field(default_factory=dict)   # id -> t this SS (re)sent it
     active_since: float | None = None   # t of the first reaction since activation
+    # Indexes kept as the queue changes, so no reaction scans the waiting packages:
+    queue_ids: set[int] = field(default_factory=set)      # ids of the last queue taken
+    seen_ids: set[int] = field(default_factory=set)       # ids of ``seen``
+    queued_dispatched: set[int] = field(default_factory=set)   # dispatched & seen_ids
 
     def __post_init__(self) -> None:
         if self.algorithm not in KEYS:
@@ -134,7 +189,7 @@ class SchedulerMachine:
         if inp.ds is not None:
             self.ds = inp.ds
         if inp.seen is not None:
-            self.seen = tuple(inp.seen)
+            self._see(inp.seen)
         if self.active_since is None:
             self.active_since = t
         lost = self._lost_selection(t)
@@ -151,7 +206,7 @@ class SchedulerMachine:
         selected = None
         if self.agv_available and self.pending:
             selected = self.order.pop()
-            self.dispatched.add(selected.id)
+            self._dispatch(selected.id)
             self.agv_available = False
         for p in (lost, selected):
             if p is not None:
@@ -171,13 +226,16 @@ class SchedulerMachine:
         then a dispatched package still in the ECS queue cannot be on its way, unless it was
         sent less than ``resend_after`` ago (the DS's word about it may still be coming; a
         package dispatched before this SS was active counts as sent when it became active).
+        The lowest such id; only the dispatched packages still queued are read.
         """
         if self.ds is None or not self.ds.idle_at_station:
             return None
-        for p in sorted(self.seen, key=lambda p: p.id):
-            if (p.id in self.dispatched and package_problem(p) is None
-                    and self._waited(self.sent_at.get(p.id, self.active_since), t)):
-                return p
+        for pid in sorted(self.queued_dispatched):
+            if self._waited(self.sent_at.get(pid, self.active_since), t):
+                p = next((p for p in self.seen if p.id == pid and package_problem(p) is None),
+                         None)     # a scan only for a package lost on its way
+                if p is not None:
+                    return p
         return None
 
     def _availability_lost(self, t: float, available: bool | None) -> bool:
@@ -188,19 +246,35 @@ class SchedulerMachine:
         if (self.agv_available or available is not None or ds is None or not ds.announced
                 or not ds.idle_at_station or not self._waited(self.active_since, t)):
             return False
-        return not any(p.id in self.dispatched for p in self.seen)
+        return not self.queued_dispatched
 
-    def _take_queue(self, queue: Iterable[Package], t: float) -> tuple[list[Package], list[int]]:
-        present: set[int] = set()
+    # --- the indexes ------------------------------------------------------------------------
+    def _see(self, seen: Sequence[Package]) -> None:
+        """The latest ECS queue (kept as received: the caller hands a fresh one each time)."""
+        change = queue_change(self.seen_ids, seen)
+        self.seen, self.seen_ids = seen, change.ids
+        self.queued_dispatched -= change.gone
+        self.queued_dispatched |= change.new & self.dispatched
+
+    def _dispatch(self, package_id: int) -> None:
+        self.dispatched.add(package_id)
+        if package_id in self.seen_ids:
+            self.queued_dispatched.add(package_id)
+
+    def _take_queue(self, queue: Sequence[Package], t: float) -> tuple[list[Package], list[int]]:
+        """Arrivals stamped and pushed, withdrawals removed, from the change in ids alone.
+
+        Kept true between messages: every waiting id is in ``queue_ids``, and every id there
+        is waiting or dispatched. So a new arrival is a new id not dispatched, and a
+        withdrawal a gone id still waiting."""
+        change = queue_change(self.queue_ids, queue)
+        self.queue_ids = change.ids
         arrived = []
-        for p in queue:
-            present.add(p.id)
-            if p.id in self.dispatched or p.id in self.order:
-                continue
+        for p in _in_queue_order(queue, change.new - self.dispatched, change.repeated):
             stamped = replace(p, arrival_time=t)
             self.order.push(stamped)
             arrived.append(stamped)
-        withdrawn = sorted(pid for pid in self.order.ids() if pid not in present)
+        withdrawn = sorted(pid for pid in change.gone if pid in self.order)
         for pid in withdrawn:
             self.order.remove(pid)
         return arrived, withdrawn
@@ -225,3 +299,5 @@ class SchedulerMachine:
         self.order = order
         self.dispatched = set(snap.dispatched_ids)
         self.agv_available = snap.agv_available
+        self.queue_ids = {p.id for p in snap.pending}   # as if the queue held just those
+        self.queued_dispatched = self.dispatched & self.seen_ids
