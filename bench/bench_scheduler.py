@@ -1,43 +1,107 @@
-"""Time per selection of the scheduling service's waiting-package orders: HeapOrder (the SS's,
-O(log n)) against NaiveScan (a linear scan per selection, O(n)), for FCFS and EDF keys, at
-10 .. 10^5 pending packages, measured in the same run.
+"""The scheduling service's whole reaction to one /request message: SchedulerMachine (the SS's,
+which works from the change in ids) against NaiveMachine (the algorithm before it, O(n) per
+message, kept here only, as the reference), FCFS and EDF, at 10, 10^3 and 10^4 waiting
+packages (10^4: the simulator's queue limit), in the same run and on the same messages.
 
-One *selection* is what SchedulerMachine.react does when the AGV is free, ``order.pop()``,
-followed by ``order.push()`` of a new arrival so that the order keeps n packages (a steady
-SS). Each figure is the per-operation time of a batch sized to take ~0.2 s, repeated; the
-best (minimum) and the median of the repeats are reported. Packages are seeded random:
-arrival times increasing, deadlines uniform over 10^5 s.
+Each message is what the SS node hands its machine on a /request: the whole ECS queue (as
+``queue`` and as ``seen``) and the DS's status. Three kinds, each timed on its own:
+
+    arrival     one new package at the tail of the queue
+    withdrawal  one waiting package gone from the queue
+    selection   the carried package delivered (gone from the queue) and the DS available and
+                idle at the station: the next package selected
+
+A repetition is arrival, withdrawal, an untimed arrival, selection (so n stays steady). The
+two machines get each message in turn and must answer alike (checked). Besides the machine:
+``read``, the part of the machine's reaction that reads the message (``queue_change`` of the
+queue and of seen: O(n), in C), timed on the same messages, so ``bookkeeping`` = reaction -
+read is the part that must be O(k log n); and what the node does before its machine, O(n)
+and not the machine's: rclpy deserialising a PackageQueue of n and converting it to packages.
 
     python bench/bench_scheduler.py [--out out/bench] [--quick]      (or ./apds bench scheduler)
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import random
+import statistics
 import sys
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 
-from apds_ros2.package import Package
-from apds_ros2.scheduler.policies import HeapOrder, NaiveScan, edf_key, fcfs_key
+import apds_ros2.scheduler.machine as ss_machine
+from apds_ros2 import constants as c
+from apds_ros2.delivery.machine import Phase
+from apds_ros2.package import Package, package_problem
+from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs, SsOutputs
 from apds_ros2.tools.bench import (
     bench_args,
     figure,
     figures_table,
     fmt,
     markdown_table,
-    spread,
     write_result,
 )
 
-SIZES = (10, 100, 1_000, 10_000, 100_000)
-KEYS = {'FCFS': fcfs_key, 'EDF': edf_key}
-IMPLS = {'HeapOrder': HeapOrder, 'NaiveScan': NaiveScan}
+SIZES = (10, 1_000, 10_000)
+QUICK_SIZES = (10, 1_000)
+KINDS = ('arrival', 'withdrawal', 'selection')
+IMPLS = ('machine', 'naive')
 COMMAND = './apds bench scheduler'
 
 
+class NaiveMachine(SchedulerMachine):
+    """The SS machine as it was: every /request scans the whole queue (arrivals, withdrawals)
+    and every recovery check scans, or sorts, the latest queue seen. The reference."""
+
+    def _see(self, seen: Sequence[Package]) -> None:
+        self.seen = tuple(seen)
+
+    def _dispatch(self, package_id: int) -> None:
+        self.dispatched.add(package_id)
+
+    def _take_queue(self, queue: Sequence[Package], t: float,
+                    seen: object = None) -> tuple[list[Package], list[int]]:
+        present: set[int] = set()
+        arrived = []
+        for p in queue:
+            present.add(p.id)
+            if p.id in self.dispatched or p.id in self.order:
+                continue
+            stamped = replace(p, arrival_time=t)
+            self.order.push(stamped)
+            arrived.append(stamped)
+        withdrawn = sorted(pid for pid in self.order.ids() if pid not in present)
+        for pid in withdrawn:
+            self.order.remove(pid)
+        return arrived, withdrawn
+
+    def _lost_selection(self, t: float) -> Package | None:
+        if self.ds is None or not self.ds.idle_at_station:
+            return None
+        for p in sorted(self.seen, key=lambda p: p.id):
+            if (p.id in self.dispatched and package_problem(p) is None
+                    and self._waited(self.sent_at.get(p.id, self.active_since), t)):
+                return p
+        return None
+
+    def _availability_lost(self, t: float, available: bool | None) -> bool:
+        ds = self.ds
+        if (self.agv_available or available is not None or ds is None or not ds.announced
+                or not ds.idle_at_station or not self._waited(self.active_since, t)):
+            return False
+        return not any(p.id in self.dispatched for p in self.seen)
+
+
+MACHINES: dict[str, Callable[[str], SchedulerMachine]] = {
+    'machine': SchedulerMachine, 'naive': NaiveMachine}
+
+
 class Feed:
-    """Seeded packages: arrival increasing, deadline random."""
+    """Seeded packages as the ECS queues them: ids and arrivals increasing, deadlines random."""
 
     def __init__(self, seed: int) -> None:
         self._rng = random.Random(seed)
@@ -52,106 +116,200 @@ class Feed:
                        deadline=self._t + self._rng.uniform(0.0, 1e5), arrival_time=self._t)
 
 
-def filled(impl: type, key, n: int, feed: Feed) -> HeapOrder:
-    order = impl(key)
-    for _ in range(n):
-        order.push(feed.next())
-    return order
+class ReadClock:
+    """Stands in for the machine's ``queue_change`` while timing: the seconds a reaction spent
+    reading its message (the O(n) part), timed inside that very reaction."""
+
+    def __init__(self) -> None:
+        self.read = ss_machine.queue_change
+        self.spent = 0.0
+
+    def __call__(self, last: set[int], queue: Sequence[Package]) -> ss_machine.QueueChange:
+        started = time.perf_counter()
+        change = self.read(last, queue)
+        self.spent += time.perf_counter() - started
+        return change
 
 
-def batch(order: HeapOrder, arrivals: list[Package]) -> float:
-    """Seconds for len(arrivals) selections (pop the best, push one arrival)."""
-    pop, push = order.pop, order.push
-    started = time.perf_counter()
-    for p in arrivals:
-        pop()
-        push(p)
-    return time.perf_counter() - started
+AT_STATION = DsView(phase=Phase.AT_STATION, announced=True)
 
 
-def measure(impl: type, key, n: int, repeats: int, budget: float) -> dict:
-    feed = Feed(seed=n)
-    order = filled(impl, key, n, feed)
-    # Calibrate: how many selections fit in the budget (at least 5, at most 200k).
-    probe = [feed.next() for _ in range(5)]
-    per = max(batch(order, probe) / len(probe), 1e-8)
-    m = int(min(200_000, max(5, budget / per)))
-    times = []
+def run_size(algorithm: str, n: int, repeats: int) -> dict[str, dict[str, list[float]]]:
+    """Per-message microseconds, {impl or 'read': {kind: [...]}}, over ``repeats`` cycles
+    with n packages waiting."""
+    feed, rng = Feed(seed=n), random.Random(n + 1)
+    machines = {name: make(algorithm) for name, make in MACHINES.items()}
+    times: dict[str, dict[str, list[float]]] = {
+        name: {k: [] for k in KINDS} for name in (*IMPLS, 'read')}
+    queue = [feed.next() for _ in range(n + 1)]
+    t = 0.0
+    on_board: int | None = None
+
+    def message(kind: str | None, **kw) -> None:
+        nonlocal t, on_board
+        t += 0.1
+        msg = list(queue)        # the node hands each message over as a fresh list
+        inp = SsInputs(t=t, queue=msg, seen=msg, **kw)
+        outs: dict[str, SsOutputs] = {}
+        for name, m in machines.items():
+            clock.spent = 0.0
+            started = time.perf_counter()
+            outs[name] = m.react(inp)
+            if kind is not None:
+                times[name][kind].append((time.perf_counter() - started) * 1e6)
+                if name == 'machine':
+                    times['read'][kind].append(clock.spent * 1e6)
+        if outs['machine'] != outs['naive']:
+            raise AssertionError(f'the machines differ at t={t:.1f}: {outs}')
+        if outs['machine'].selected is not None:
+            on_board = outs['machine'].selected.id
+
+    clock = ReadClock()
+    message(None, available=True, ds=AT_STATION)        # n waiting, one on board
+    gc.collect()
+    gc.disable()    # as timeit: the collector's full passes are the process's, not a message's
+    ss_machine.queue_change = clock
+    try:
+        cycles(repeats, queue, feed, rng, message, lambda: on_board)
+    finally:
+        ss_machine.queue_change = clock.read
+        gc.enable()
+    assert all(m.pending == n for m in machines.values()), 'the bench lost its steady state'
+    return times
+
+
+def cycles(repeats: int, queue: list[Package], feed: Feed, rng: random.Random,
+           message: Callable[..., None], on_board: Callable[[], int | None]) -> None:
+    """Arrival, withdrawal, an untimed arrival, selection after delivery, ``repeats`` times."""
     for _ in range(repeats):
-        arrivals = [feed.next() for _ in range(m)]
-        times.append(batch(order, arrivals) / m * 1e6)
-    assert len(order) == n
-    return {'n': n, 'ops_per_repeat': m, 'us_per_selection': spread(times)}
+        carried = on_board()
+        away = DsView(phase=Phase.TO_HOUSE, package_id=carried or 0)
+        queue.append(feed.next())
+        message('arrival', ds=away)
+        waiting = [i for i, p in enumerate(queue) if p.id != carried]
+        del queue[rng.choice(waiting)]
+        message('withdrawal', ds=away)
+        queue.append(feed.next())
+        message(None, ds=away)
+        queue[:] = [p for p in queue if p.id != carried]       # delivered
+        message('selection', available=True, ds=AT_STATION)
+
+
+def parse_times(n: int, repeats: int) -> list[float] | None:
+    """Microseconds per /request of n packages in the node before its machine: rclpy's
+    deserialisation and the conversion to packages. None without ROS."""
+    try:
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        from apds_interfaces.msg import PackageQueue
+        from apds_ros2.messages import package_from_msg, package_to_msg
+    except ImportError:
+        return None
+    feed = Feed(seed=n)
+    raw = serialize_message(PackageQueue(packages=[package_to_msg(feed.next())
+                                                   for _ in range(n)]))
+    out = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        msg = deserialize_message(raw, PackageQueue)
+        packages = [package_from_msg(p) for p in msg.packages]
+        out.append((time.perf_counter() - started) * 1e6)
+        assert len(packages) == n
+    return out
+
+
+def median(values: list[float]) -> float:
+    return statistics.median(values)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = bench_args('scheduler', __doc__.split('\n\n')[0], argv)
-    p.add_argument('--repeats', type=int, default=5)
+    p.add_argument('--repeats', type=int, default=200, help='cycles per size (default 200)')
     args = p.parse_args(argv)
-    repeats, budget = (3, 0.05) if args.quick else (args.repeats, 0.2)
-    rows = {}
-    for key_name, key in KEYS.items():
-        for impl_name, impl in IMPLS.items():
-            for n in SIZES:
-                r = measure(impl, key, n, repeats, budget)
-                rows[(key_name, impl_name, n)] = r
-                s = r['us_per_selection']
-                print(f'  {key_name:<4} {impl_name:<9} n={n:>7}: best {s["best"]:10.3f} us, '
-                      f'median {s["median"]:10.3f} us ({r["ops_per_repeat"]} ops x {repeats})',
-                      flush=True)
+    sizes, repeats = (QUICK_SIZES, 5) if args.quick else (SIZES, args.repeats)
+    parse_repeats = 3 if args.quick else 20
+    runs: dict[str, dict] = {}
+    for algorithm in c.ALGORITHMS:
+        for n in sizes:
+            times = run_size(algorithm, n, repeats)
+            runs[f'{algorithm} n={n}'] = {'algorithm': algorithm, 'n': n, 'us': times}
+            print(f'  {algorithm:<4} n={n:>6}: ' + ', '.join(
+                f'{k} {median(times["machine"][k]):.1f} / {median(times["naive"][k]):.1f} us'
+                for k in KINDS) + ' (machine / naive, median)', flush=True)
+    parse = {n: parse_times(n, parse_repeats) for n in sizes}
+    runs['node parse'] = {str(n): v for n, v in parse.items()}
 
-    def best(key_name: str, impl_name: str, n: int) -> float:
-        return rows[(key_name, impl_name, n)]['us_per_selection']['best']
+    short = [key for key, r in runs.items() if key != 'node parse' and any(
+        len(r['us'][impl][k]) != repeats for impl in (*IMPLS, 'read') for k in KINDS)]
+    if not runs or short:
+        print(f'bench_scheduler: fewer samples than {repeats} in {short or "every size"}',
+              file=sys.stderr)
+        return 1
 
-    lo, hi = SIZES[0], SIZES[-1]
+    def med(algorithm: str, n: int, impl: str, kind: str) -> float:
+        return median(runs[f'{algorithm} n={n}']['us'][impl][kind])
+
+    def bookkeeping(algorithm: str, n: int, kind: str) -> tuple[float, float]:
+        """Best and median of reaction - read, message by message."""
+        us = runs[f'{algorithm} n={n}']['us']
+        diffs = [w - r for w, r in zip(us['machine'][kind], us['read'][kind], strict=True)]
+        return min(diffs), median(diffs)
+
+    lo, hi = sizes[0], sizes[-1]
     log_ratio = math.log2(hi) / math.log2(lo)
-    figures, growth = [], {}
-    for key_name in KEYS:
-        for impl_name in IMPLS:
-            ts = [best(key_name, impl_name, n) for n in SIZES]
-            # Least-squares slope of log t against log n: ~0 for log n, ~1 for n.
-            xs, ys = [math.log(n) for n in SIZES], [math.log(t) for t in ts]
-            mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
-            slope = (sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True))
-                     / sum((x - mx) ** 2 for x in xs))
-            ratio = ts[-1] / ts[0]
-            growth[f'{key_name} {impl_name}'] = {'ratio_hi_lo': ratio, 'loglog_slope': slope}
-            if impl_name == 'HeapOrder':
-                figures.append(figure(
-                    f'{key_name} HeapOrder: t(10^5) / t(10)', ratio, 'x', COMMAND,
-                    target=f'<= log2(10^5)/log2(10) = {log_ratio:.1f} (O(log n))',
-                    met=ratio <= log_ratio, note=f'log-log slope {slope:.3f}'))
-            else:
-                figures.append(figure(
-                    f'{key_name} NaiveScan: t(10^5) / t(10)', ratio, 'x', COMMAND,
-                    note=f'log-log slope {slope:.3f} (O(n): 1)'))
-        figures.append(figure(f'{key_name} selection at 10^5 pending, HeapOrder',
-                              best(key_name, 'HeapOrder', hi), 'us', COMMAND))
-        figures.append(figure(f'{key_name} selection at 10^5 pending, NaiveScan',
-                              best(key_name, 'NaiveScan', hi), 'us', COMMAND))
+    figures = []
+    for algorithm in c.ALGORITHMS:
+        for kind in KINDS:
+            m, nv = med(algorithm, hi, 'machine', kind), med(algorithm, hi, 'naive', kind)
+            figures.append(figure(f'{algorithm} {kind} at {hi:,} waiting: machine / naive',
+                                  m, 'us', COMMAND, note=f'naive {nv:,.1f} us, {nv / m:,.1f}x'))
+            (b_lo, m_lo), (b_hi, m_hi) = (bookkeeping(algorithm, lo, kind),
+                                          bookkeeping(algorithm, hi, kind))
+            ratio = b_hi / b_lo if b_lo > 0 else None
+            figures.append(figure(
+                f'{algorithm} {kind}: bookkeeping t({hi:,}) / t({lo})', ratio, 'x', COMMAND,
+                target=f'<= log2({hi:,})/log2({lo}) = {log_ratio:.1f} (O(log n) for k = 1)',
+                met=None if ratio is None else ratio <= log_ratio,
+                note=f'reaction - read, best {b_lo:.2f} -> {b_hi:.2f} us, '
+                     f'median {m_lo:.2f} -> {m_hi:.2f} us'))
+    read_hi = median([med(a, hi, 'read', k) for a in c.ALGORITHMS for k in KINDS])
+    figures.append(figure(f'read of a message at {hi:,} (queue_change of queue and seen)',
+                          read_hi, 'us', COMMAND, note='O(n), in C'))
+    if parse[hi] is not None:
+        figures.append(figure(f'node: deserialise + convert a /request of {hi:,}',
+                              median(parse[hi]) / 1e3, 'ms', COMMAND,
+                              note='O(n), before the machine; not the machine\'s'))
 
-    table_rows = []
-    for n in SIZES:
-        row = [f'{n:,}']
-        for key_name in KEYS:
-            h, s = best(key_name, 'HeapOrder', n), best(key_name, 'NaiveScan', n)
-            hm = rows[(key_name, 'HeapOrder', n)]['us_per_selection']['median']
-            sm = rows[(key_name, 'NaiveScan', n)]['us_per_selection']['median']
-            row += [f'{fmt(h, 2)} ({fmt(hm, 2)})', f'{fmt(s, 2)} ({fmt(sm, 2)})', f'{s / h:,.1f}x']
-        table_rows.append(row)
-    slope_row = ['log-log slope']
-    for key_name in KEYS:
-        slope_row += [f'{growth[f"{key_name} HeapOrder"]["loglog_slope"]:.3f}',
-                      f'{growth[f"{key_name} NaiveScan"]["loglog_slope"]:.3f}', '']
-    table_rows.append(slope_row)
-    md = ('## Scheduler: time per selection (pop the best + push an arrival), us\n\n'
-          f'Best of {repeats} batches (median in brackets), same run; `{COMMAND}`.\n\n'
-          + markdown_table(('pending n', 'FCFS heap', 'FCFS naive', 'naive/heap',
-                            'EDF heap', 'EDF naive', 'naive/heap'), table_rows)
+    rows = []
+    for n in sizes:
+        for kind in KINDS:
+            row = [f'{n:,}', kind]
+            for a in c.ALGORITHMS:
+                m, nv = med(a, n, 'machine', kind), med(a, n, 'naive', kind)
+                row += [fmt(m, 2), fmt(med(a, n, 'read', kind), 2), fmt(nv, 2),
+                        f'{nv / m:,.1f}x']
+            rows.append(row)
+    parse_rows = [[f'{n:,}', '-' if v is None else fmt(median(v) / 1e3, 2)]
+                  for n, v in parse.items()]
+    md = ('## Scheduler: the SS machine\'s reaction to one /request message, us\n\n'
+          f'Median of {repeats} messages of each kind, machine and naive on the same '
+          f'messages in the same run; read = the O(n) read of the message inside the '
+          f'machine\'s reaction; `{COMMAND}`.\n\n'
+          + markdown_table(('waiting n', 'message', 'FCFS machine', 'FCFS read', 'FCFS naive',
+                            'naive/machine', 'EDF machine', 'EDF read', 'EDF naive',
+                            'naive/machine'), rows)
+          + '\nBefore the machine, in the node (O(n), rclpy): deserialise a /request and '
+            'convert it to packages, ms (median)\n\n'
+          + markdown_table(('waiting n', 'parse ms'), parse_rows)
           + '\n' + figures_table(figures, 2))
+    raw = [{'algorithm': r['algorithm'], 'n': r['n'], 'part': part, 'message': kind,
+            'us': values}
+           for key, r in runs.items() if key != 'node parse'
+           for part, kinds in r['us'].items() for kind, values in kinds.items()]
+    raw += [{'n': n, 'part': 'node parse', 'us': v} for n, v in parse.items() if v is not None]
     write_result(args.out, 'scheduler', {
-        'command': COMMAND, 'figures': figures, 'growth': growth, 'repeats': repeats,
-        'measurements': [{'key': k, 'impl': i, **r} for (k, i, _), r in rows.items()]}, md)
+        'command': COMMAND + (' --quick' if args.quick else ''), 'figures': figures,
+        'repeats': repeats, 'sizes': list(sizes), 'runs': raw}, md)
     return 0
 
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from operator import attrgetter
+from typing import NamedTuple
 
 from apds_ros2 import constants as c
 from apds_ros2.delivery.machine import Phase
@@ -93,24 +93,23 @@ class SsSnapshot:
     agv_available: bool = False
 
 
-_ID = attrgetter('id')
+class QueueChange(NamedTuple):
+    """What a queue message changed against the last one's ids (a tuple: made per message)."""
 
-
-@dataclass(frozen=True)
-class QueueChange:
-    """What a queue message changed against the last one's ids."""
-
-    ids: set[int]                     # the message's ids
     new: set[int]                     # in the message, not in the last one
     gone: set[int]                    # in the last one, not in the message
     repeated: bool                    # an id occurs twice in the message
 
 
 def queue_change(last: set[int], queue: Sequence[Package]) -> QueueChange:
-    """Read a queue message: its id set and the differences with ``last``. O(n) for the n
-    packages of the message (the message is the whole queue), at C speed: no Python loop."""
-    ids = set(map(_ID, queue))
-    return QueueChange(ids, ids - last, last - ids, len(ids) != len(queue))
+    """Read a queue message against the last one's ids. O(n) for the n packages of the
+    message (the message is the whole queue): one comprehension and one or two set
+    differences in C (the second only when the counts say an id is gone). The caller brings
+    ``last`` up to date from the change in O(k)."""
+    ids = {p.id for p in queue}
+    new = ids - last
+    gone = last - ids if len(last) > len(ids) - len(new) else set()
+    return QueueChange(new, gone, len(ids) != len(queue))
 
 
 def _in_queue_order(queue: Sequence[Package], wanted: set[int], repeated: bool) -> list[Package]:
@@ -152,6 +151,7 @@ class SchedulerMachine:
     queue_ids: set[int] = field(default_factory=set)      # ids of the last queue taken
     seen_ids: set[int] = field(default_factory=set)       # ids of ``seen``
     queued_dispatched: set[int] = field(default_factory=set)   # dispatched & seen_ids
+    paired: bool = True                 # queue_ids == seen_ids: one message brought both
 
     def __post_init__(self) -> None:
         if self.algorithm not in KEYS:
@@ -171,12 +171,17 @@ class SchedulerMachine:
         """Take the inputs in without selecting (arrivals stamped, withdrawals dropped): what
         an outgoing SS does with inputs it received but had no tick to react to before the
         hand-over, so the snapshot carries them. Returns (arrived, withdrawn)."""
+        return self._observe(inp.t, inp.queue, inp.available, None)
+
+    def _observe(self, t: float, queue: Sequence[Package] | None, available: bool | None,
+                 seen: QueueChange | None) -> tuple[list[Package], list[int]]:
+        """``observe``; ``seen``: this tick's read of ``inp.seen`` when it is ``inp.queue``."""
         arrived: list[Package] = []
         withdrawn: list[int] = []
-        if inp.queue is not None:
-            arrived, withdrawn = self._take_queue(inp.queue, inp.t)
-        if inp.available is not None:
-            self.agv_available = inp.available
+        if queue is not None:
+            arrived, withdrawn = self._take_queue(queue, t, seen)
+        if available is not None:
+            self.agv_available = available
         return arrived, withdrawn
 
     def activated(self) -> None:
@@ -188,8 +193,8 @@ class SchedulerMachine:
         t = inp.t
         if inp.ds is not None:
             self.ds = inp.ds
-        if inp.seen is not None:
-            self._see(inp.seen)
+        share = inp.seen is not None and inp.seen is inp.queue and self.paired
+        seen = None if inp.seen is None else self._see(inp.seen)
         if self.active_since is None:
             self.active_since = t
         lost = self._lost_selection(t)
@@ -201,8 +206,10 @@ class SchedulerMachine:
                 self.agv_available and self.pending):
             return SsOutputs(pending=self.pending, mode=self.mode, reacted=False)
         # Sending a lost selection again is this tick's selection: none is made.
-        arrived, withdrawn = self.observe(replace(inp, available=(
-            False if lost is not None else available)))
+        arrived, withdrawn = self._observe(t, inp.queue, False if lost is not None else available,
+                                           seen if share else None)
+        if inp.queue is not None and inp.queue is inp.seen:
+            self.paired = True
         selected = None
         if self.agv_available and self.pending:
             selected = self.order.pop()
@@ -249,26 +256,33 @@ class SchedulerMachine:
         return not self.queued_dispatched
 
     # --- the indexes ------------------------------------------------------------------------
-    def _see(self, seen: Sequence[Package]) -> None:
+    def _see(self, seen: Sequence[Package]) -> QueueChange:
         """The latest ECS queue (kept as received: the caller hands a fresh one each time)."""
         change = queue_change(self.seen_ids, seen)
-        self.seen, self.seen_ids = seen, change.ids
+        self.seen, self.paired = seen, False
+        self.seen_ids -= change.gone
+        self.seen_ids |= change.new
         self.queued_dispatched -= change.gone
         self.queued_dispatched |= change.new & self.dispatched
+        return change
 
     def _dispatch(self, package_id: int) -> None:
         self.dispatched.add(package_id)
         if package_id in self.seen_ids:
             self.queued_dispatched.add(package_id)
 
-    def _take_queue(self, queue: Sequence[Package], t: float) -> tuple[list[Package], list[int]]:
+    def _take_queue(self, queue: Sequence[Package], t: float,
+                    seen: QueueChange | None = None) -> tuple[list[Package], list[int]]:
         """Arrivals stamped and pushed, withdrawals removed, from the change in ids alone.
 
         Kept true between messages: every waiting id is in ``queue_ids``, and every id there
         is waiting or dispatched. So a new arrival is a new id not dispatched, and a
-        withdrawal a gone id still waiting."""
-        change = queue_change(self.queue_ids, queue)
-        self.queue_ids = change.ids
+        withdrawal a gone id still waiting. ``seen``: this tick's read of the same message as
+        ``seen`` against the same ids (``paired``: the node's usual case), reused."""
+        change = seen if seen is not None else queue_change(self.queue_ids, queue)
+        self.paired = False
+        self.queue_ids -= change.gone
+        self.queue_ids |= change.new
         arrived = []
         for p in _in_queue_order(queue, change.new - self.dispatched, change.repeated):
             stamped = replace(p, arrival_time=t)
@@ -301,3 +315,4 @@ class SchedulerMachine:
         self.agv_available = snap.agv_available
         self.queue_ids = {p.id for p in snap.pending}   # as if the queue held just those
         self.queued_dispatched = self.dispatched & self.seen_ids
+        self.paired = False

@@ -30,14 +30,13 @@ from apds_ros2 import constants as c
 from apds_ros2.lifecycle_node import ApdsLifecycleNode
 from apds_ros2.messages import (
     ds_view_from_msg,
-    message_problem,
     package_from_msg,
     package_to_msg,
     snapshot_from_msg,
     snapshot_to_msg,
 )
 from apds_ros2.node_support import declare, guarded
-from apds_ros2.package import Package
+from apds_ros2.package import Package, package_problem
 from apds_ros2.qos import STATE
 from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs
 
@@ -139,18 +138,18 @@ class SchedulerNode(ApdsLifecycleNode):
 
     # --- inputs and reaction ----------------------------------------------------------------
     def _on_queue(self, msg: PackageQueue) -> None:
-        self._seen = [package_from_msg(p) for p in msg.packages]
+        # Converted once; when every package can be scheduled, queue and seen are one list,
+        # which the machine reads once (docs/scheduling.md, "cost of a reaction").
+        packages = [package_from_msg(p) for p in msg.packages]
+        self._seen = packages
         if not self.active:
             return
-        queue = []
-        for p in msg.packages:
-            reason = message_problem(p)
-            if reason is None:
-                queue.append(package_from_msg(p))
-            elif p.id not in self._bad_ids:
+        bad = [(p, reason) for p in packages if (reason := package_problem(p)) is not None]
+        for p, reason in bad:
+            if p.id not in self._bad_ids:
                 self._bad_ids.add(p.id)
                 self.get_logger().error(f'package {p.id} cannot be scheduled: {reason}')
-        self._queue = queue
+        self._queue = [p for p in packages if package_problem(p) is None] if bad else packages
 
     def _on_available(self, msg: Availability) -> None:
         if self.active:
