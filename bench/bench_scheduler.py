@@ -224,27 +224,31 @@ def median(values: list[float]) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = bench_args('scheduler', __doc__.split('\n\n')[0], argv)
-    p.add_argument('--repeats', type=int, default=200, help='cycles per size (default 200)')
+    p.add_argument('--repeats', type=int, default=None,
+                   help='cycles (4 messages each) per size and algorithm (default 200; '
+                        '--quick: 5)')
     args = p.parse_args(argv)
-    sizes, repeats = (QUICK_SIZES, 5) if args.quick else (SIZES, args.repeats)
-    parse_repeats = 3 if args.quick else 20
+    sizes = QUICK_SIZES if args.quick else SIZES
+    repeats = args.repeats if args.repeats is not None else (5 if args.quick else 200)
     runs: dict[str, dict] = {}
     for algorithm in c.ALGORITHMS:
         for n in sizes:
-            times = run_size(algorithm, n, repeats)
-            runs[f'{algorithm} n={n}'] = {'algorithm': algorithm, 'n': n, 'us': times}
-            print(f'  {algorithm:<4} n={n:>6}: ' + ', '.join(
-                f'{k} {median(times["machine"][k]):.1f} / {median(times["naive"][k]):.1f} us'
-                for k in KINDS) + ' (machine / naive, median)', flush=True)
-    parse = {n: parse_times(n, parse_repeats) for n in sizes}
-    runs['node parse'] = {str(n): v for n, v in parse.items()}
-
-    short = [key for key, r in runs.items() if key != 'node parse' and any(
-        len(r['us'][impl][k]) != repeats for impl in (*IMPLS, 'read') for k in KINDS)]
-    if not runs or short:
-        print(f'bench_scheduler: fewer samples than {repeats} in {short or "every size"}',
-              file=sys.stderr)
+            runs[f'{algorithm} n={n}'] = {'algorithm': algorithm, 'n': n,
+                                          'us': run_size(algorithm, n, repeats)}
+    short = [key for key, r in runs.items() if any(
+        len(r['us'][part][k]) != repeats for part in (*IMPLS, 'read') for k in KINDS)]
+    if repeats < 1 or short:
+        print(f'bench_scheduler: timed nothing or fewer than {repeats} messages of a kind '
+              f'({", ".join(short) or "repeats < 1"})', file=sys.stderr)
         return 1
+    for key, r in runs.items():
+        us = r['us']
+        print(f'  {key:<12}: ' + ', '.join(
+            f'{k} {median(us["machine"][k]):.1f} / {median(us["naive"][k]):.1f} us'
+            for k in KINDS) + ' (machine / naive, median)', flush=True)
+    parse = {n: parse_times(n, min(repeats, 20)) for n in sizes}
+    command = ' '.join([COMMAND] + ['--quick'] * args.quick
+                       + ([f'--repeats {args.repeats}'] if args.repeats is not None else []))
 
     def med(algorithm: str, n: int, impl: str, kind: str) -> float:
         return median(runs[f'{algorithm} n={n}']['us'][impl][kind])
@@ -262,22 +266,22 @@ def main(argv: list[str] | None = None) -> int:
         for kind in KINDS:
             m, nv = med(algorithm, hi, 'machine', kind), med(algorithm, hi, 'naive', kind)
             figures.append(figure(f'{algorithm} {kind} at {hi:,} waiting: machine / naive',
-                                  m, 'us', COMMAND, note=f'naive {nv:,.1f} us, {nv / m:,.1f}x'))
+                                  m, 'us', command, note=f'naive {nv:,.1f} us, {nv / m:,.1f}x'))
             (b_lo, m_lo), (b_hi, m_hi) = (bookkeeping(algorithm, lo, kind),
                                           bookkeeping(algorithm, hi, kind))
             ratio = b_hi / b_lo if b_lo > 0 else None
             figures.append(figure(
-                f'{algorithm} {kind}: bookkeeping t({hi:,}) / t({lo})', ratio, 'x', COMMAND,
+                f'{algorithm} {kind}: bookkeeping t({hi:,}) / t({lo})', ratio, 'x', command,
                 target=f'<= log2({hi:,})/log2({lo}) = {log_ratio:.1f} (O(log n) for k = 1)',
                 met=None if ratio is None else ratio <= log_ratio,
                 note=f'reaction - read, best {b_lo:.2f} -> {b_hi:.2f} us, '
                      f'median {m_lo:.2f} -> {m_hi:.2f} us'))
     read_hi = median([med(a, hi, 'read', k) for a in c.ALGORITHMS for k in KINDS])
     figures.append(figure(f'read of a message at {hi:,} (queue_change of queue and seen)',
-                          read_hi, 'us', COMMAND, note='O(n), in C'))
+                          read_hi, 'us', command, note='O(n), in C'))
     if parse[hi] is not None:
         figures.append(figure(f'node: deserialise + convert a /request of {hi:,}',
-                              median(parse[hi]) / 1e3, 'ms', COMMAND,
+                              median(parse[hi]) / 1e3, 'ms', command,
                               note='O(n), before the machine; not the machine\'s'))
 
     rows = []
@@ -294,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     md = ('## Scheduler: the SS machine\'s reaction to one /request message, us\n\n'
           f'Median of {repeats} messages of each kind, machine and naive on the same '
           f'messages in the same run; read = the O(n) read of the message inside the '
-          f'machine\'s reaction; `{COMMAND}`.\n\n'
+          f'machine\'s reaction; `{command}`.\n\n'
           + markdown_table(('waiting n', 'message', 'FCFS machine', 'FCFS read', 'FCFS naive',
                             'naive/machine', 'EDF machine', 'EDF read', 'EDF naive',
                             'naive/machine'), rows)
@@ -304,11 +308,11 @@ def main(argv: list[str] | None = None) -> int:
           + '\n' + figures_table(figures, 2))
     raw = [{'algorithm': r['algorithm'], 'n': r['n'], 'part': part, 'message': kind,
             'us': values}
-           for key, r in runs.items() if key != 'node parse'
+           for r in runs.values()
            for part, kinds in r['us'].items() for kind, values in kinds.items()]
     raw += [{'n': n, 'part': 'node parse', 'us': v} for n, v in parse.items() if v is not None]
     write_result(args.out, 'scheduler', {
-        'command': COMMAND + (' --quick' if args.quick else ''), 'figures': figures,
+        'command': command, 'figures': figures,
         'repeats': repeats, 'sizes': list(sizes), 'runs': raw}, md)
     return 0
 

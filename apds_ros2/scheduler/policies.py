@@ -2,7 +2,7 @@
 
 Both are binary heaps keyed on a total order (ties broken by arrival, then id, so a choice
 never depends on insertion accidents) with lazy deletion for packages withdrawn from the
-ECS queue. ``NaiveScan`` is the O(n) reference the scheduler benchmark compares against.
+ECS queue. The tests check them against a linear scan (test/scheduler).
 """
 
 from __future__ import annotations
@@ -86,21 +86,3 @@ class HeapOrder:
     def __iter__(self) -> Iterator[Package]:
         """The waiting packages in arrival order (for snapshots and displays)."""
         return iter(sorted(self._live.values(), key=fcfs_key))
-
-
-class NaiveScan(HeapOrder):
-    """The same contract by a linear scan per pop: the O(n) baseline for bench/."""
-
-    def push(self, p: Package) -> None:
-        if p.id in self._live:
-            raise ValueError(f'package {p.id} is already waiting')
-        self._live[p.id] = p
-
-    def peek(self) -> Package | None:
-        return min(self._live.values(), key=self._key) if self._live else None
-
-    def pop(self) -> Package | None:
-        p = self.peek()
-        if p is not None:
-            self.remove(p.id)
-        return p

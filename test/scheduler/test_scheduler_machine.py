@@ -17,17 +17,29 @@ from kit.fuzz import examples
 from apds_ros2 import constants as c
 from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs, SsMode, SsSnapshot
-from apds_ros2.scheduler.policies import (
-    KEYS,
-    HeapOrder,
-    NaiveScan,
-    edf_key,
-    fcfs_key,
-)
+from apds_ros2.scheduler.policies import KEYS, HeapOrder, edf_key, fcfs_key
 
 pytestmark = pytest.mark.unit
 
-FAST = settings(max_examples=examples(150), deadline=None, database=None)
+FAST = settings(max_examples=examples(150), deadline=None, database=None, derandomize=True)
+
+
+class NaiveScan(HeapOrder):
+    """HeapOrder's contract by a linear scan per pop: the reference it is checked against."""
+
+    def push(self, p: Package) -> None:
+        if p.id in self._live:
+            raise ValueError(f'package {p.id} is already waiting')
+        self._live[p.id] = p
+
+    def peek(self) -> Package | None:
+        return min(self._live.values(), key=self._key) if self._live else None
+
+    def pop(self) -> Package | None:
+        p = self.peek()
+        if p is not None:
+            self.remove(p.id)
+        return p
 
 
 def pkg(pid: int, deadline: float = 100.0, house: int = 1, delivery_time: float = 1.0,
