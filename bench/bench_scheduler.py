@@ -12,11 +12,13 @@ Each message is what the SS node hands its machine on a /request: the whole ECS 
                 idle at the station: the next package selected
 
 A repetition is arrival, withdrawal, an untimed arrival, selection (so n stays steady). The
-two machines get each message in turn and must answer alike (checked). Besides the machine:
-``read``, the part of the machine's reaction that reads the message (``queue_change`` of the
-queue and of seen: O(n), in C), timed on the same messages, so ``bookkeeping`` = reaction -
-read is the part that must be O(k log n); and what the node does before its machine, O(n)
-and not the machine's: rclpy deserialising a PackageQueue of n and converting it to packages.
+machines get each message in turn and must answer alike (checked); the collector is off
+while timing, as in timeit. A second SS machine (``split``) has its reads of the message
+timed inside each reaction (``read``: the ids into a set and diffed with the last ones, and
+the previous message let go: O(n), at C speed), so ``bookkeeping`` = split - read is the
+part that must be O(k log n) (for k = 1 here: at most log2(10^4)/log2(10) = 4x from 10 to
+10^4). And what the node does before its machine, O(n) and not the machine's: rclpy
+deserialising a PackageQueue of n and converting it to packages.
 
     python bench/bench_scheduler.py [--out out/bench] [--quick]      (or ./apds bench scheduler)
 """
@@ -32,7 +34,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-import apds_ros2.scheduler.machine as ss_machine
 from apds_ros2 import constants as c
 from apds_ros2.delivery.machine import Phase
 from apds_ros2.package import Package, package_problem
@@ -49,7 +50,9 @@ from apds_ros2.tools.bench import (
 SIZES = (10, 1_000, 10_000)
 QUICK_SIZES = (10, 1_000)
 KINDS = ('arrival', 'withdrawal', 'selection')
-IMPLS = ('machine', 'naive')
+# machine: the SS's, timed whole; naive: the reference; split: the SS's again, its reads
+# timed inside each reaction (read), so split - read is its bookkeeping.
+PARTS = ('machine', 'naive', 'split', 'read')
 COMMAND = './apds bench scheduler'
 
 
@@ -97,7 +100,7 @@ class NaiveMachine(SchedulerMachine):
 
 
 MACHINES: dict[str, Callable[[str], SchedulerMachine]] = {
-    'machine': SchedulerMachine, 'naive': NaiveMachine}
+    'machine': SchedulerMachine, 'naive': NaiveMachine, 'split': SchedulerMachine}
 
 
 class Feed:
@@ -117,30 +120,34 @@ class Feed:
 
 
 class ReadClock:
-    """Stands in for the machine's ``queue_change`` while timing: the seconds a reaction spent
-    reading its message (the O(n) part), timed inside that very reaction."""
+    """Times the O(n) part of a reaction inside that very reaction: wraps one machine's reads
+    of its message (``_read_seen``, which also lets the previous message go, and
+    ``_read_queue``)."""
 
-    def __init__(self) -> None:
-        self.read = ss_machine.queue_change
+    def __init__(self, m: SchedulerMachine) -> None:
         self.spent = 0.0
+        m._read_seen = self._timed(m._read_seen)
+        m._read_queue = self._timed(m._read_queue)
 
-    def __call__(self, last: set[int], queue: Sequence[Package]) -> ss_machine.QueueChange:
-        started = time.perf_counter()
-        change = self.read(last, queue)
-        self.spent += time.perf_counter() - started
-        return change
+    def _timed(self, read: Callable) -> Callable:
+        def timed(arg):
+            started = time.perf_counter()
+            change = read(arg)
+            self.spent += time.perf_counter() - started
+            return change
+        return timed
 
 
 AT_STATION = DsView(phase=Phase.AT_STATION, announced=True)
 
 
 def run_size(algorithm: str, n: int, repeats: int) -> dict[str, dict[str, list[float]]]:
-    """Per-message microseconds, {impl or 'read': {kind: [...]}}, over ``repeats`` cycles
+    """Per-message microseconds, {part: {kind: [...]}} for PARTS, over ``repeats`` cycles
     with n packages waiting."""
     feed, rng = Feed(seed=n), random.Random(n + 1)
     machines = {name: make(algorithm) for name, make in MACHINES.items()}
     times: dict[str, dict[str, list[float]]] = {
-        name: {k: [] for k in KINDS} for name in (*IMPLS, 'read')}
+        name: {k: [] for k in KINDS} for name in PARTS}
     queue = [feed.next() for _ in range(n + 1)]
     t = 0.0
     on_board: int | None = None
@@ -157,22 +164,20 @@ def run_size(algorithm: str, n: int, repeats: int) -> dict[str, dict[str, list[f
             outs[name] = m.react(inp)
             if kind is not None:
                 times[name][kind].append((time.perf_counter() - started) * 1e6)
-                if name == 'machine':
+                if name == 'split':
                     times['read'][kind].append(clock.spent * 1e6)
-        if outs['machine'] != outs['naive']:
+        if not outs['machine'] == outs['naive'] == outs['split']:
             raise AssertionError(f'the machines differ at t={t:.1f}: {outs}')
         if outs['machine'].selected is not None:
             on_board = outs['machine'].selected.id
 
-    clock = ReadClock()
+    clock = ReadClock(machines['split'])
     message(None, available=True, ds=AT_STATION)        # n waiting, one on board
     gc.collect()
     gc.disable()    # as timeit: the collector's full passes are the process's, not a message's
-    ss_machine.queue_change = clock
     try:
         cycles(repeats, queue, feed, rng, message, lambda: on_board)
     finally:
-        ss_machine.queue_change = clock.read
         gc.enable()
     assert all(m.pending == n for m in machines.values()), 'the bench lost its steady state'
     return times
@@ -236,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             runs[f'{algorithm} n={n}'] = {'algorithm': algorithm, 'n': n,
                                           'us': run_size(algorithm, n, repeats)}
     short = [key for key, r in runs.items() if any(
-        len(r['us'][part][k]) != repeats for part in (*IMPLS, 'read') for k in KINDS)]
+        len(r['us'][part][k]) != repeats for part in PARTS for k in KINDS)]
     if repeats < 1 or short:
         print(f'bench_scheduler: timed nothing or fewer than {repeats} messages of a kind '
               f'({", ".join(short) or "repeats < 1"})', file=sys.stderr)
@@ -256,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     def bookkeeping(algorithm: str, n: int, kind: str) -> tuple[float, float]:
         """Best and median of reaction - read, message by message."""
         us = runs[f'{algorithm} n={n}']['us']
-        diffs = [w - r for w, r in zip(us['machine'][kind], us['read'][kind], strict=True)]
+        diffs = [w - r for w, r in zip(us['split'][kind], us['read'][kind], strict=True)]
         return min(diffs), median(diffs)
 
     lo, hi = sizes[0], sizes[-1]
@@ -277,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                 note=f'reaction - read, best {b_lo:.2f} -> {b_hi:.2f} us, '
                      f'median {m_lo:.2f} -> {m_hi:.2f} us'))
     read_hi = median([med(a, hi, 'read', k) for a in c.ALGORITHMS for k in KINDS])
-    figures.append(figure(f'read of a message at {hi:,} (queue_change of queue and seen)',
+    figures.append(figure(f'read of a message at {hi:,} (ids diffed, the last one let go)',
                           read_hi, 'us', command, note='O(n), in C'))
     if parse[hi] is not None:
         figures.append(figure(f'node: deserialise + convert a /request of {hi:,}',
@@ -290,18 +295,19 @@ def main(argv: list[str] | None = None) -> int:
             row = [f'{n:,}', kind]
             for a in c.ALGORITHMS:
                 m, nv = med(a, n, 'machine', kind), med(a, n, 'naive', kind)
-                row += [fmt(m, 2), fmt(med(a, n, 'read', kind), 2), fmt(nv, 2),
-                        f'{nv / m:,.1f}x']
+                row += [fmt(m, 2), fmt(med(a, n, 'read', kind), 2),
+                        fmt(bookkeeping(a, n, kind)[1], 2), fmt(nv, 2), f'{nv / m:,.1f}x']
             rows.append(row)
     parse_rows = [[f'{n:,}', '-' if v is None else fmt(median(v) / 1e3, 2)]
                   for n, v in parse.items()]
     md = ('## Scheduler: the SS machine\'s reaction to one /request message, us\n\n'
-          f'Median of {repeats} messages of each kind, machine and naive on the same '
-          f'messages in the same run; read = the O(n) read of the message inside the '
-          f'machine\'s reaction; `{command}`.\n\n'
-          + markdown_table(('waiting n', 'message', 'FCFS machine', 'FCFS read', 'FCFS naive',
-                            'naive/machine', 'EDF machine', 'EDF read', 'EDF naive',
-                            'naive/machine'), rows)
+          f'Median of {repeats} messages of each kind, the SS machine and the naive one on '
+          f'the same messages in the same run; read = the O(n) read of the message inside '
+          f'the reaction, book = the rest (reaction - read, message by message); '
+          f'`{command}`.\n\n'
+          + markdown_table(('waiting n', 'message', 'FCFS machine', 'read', 'book',
+                            'FCFS naive', 'naive/machine', 'EDF machine', 'read', 'book',
+                            'EDF naive', 'naive/machine'), rows)
           + '\nBefore the machine, in the node (O(n), rclpy): deserialise a /request and '
             'convert it to packages, ms (median)\n\n'
           + markdown_table(('waiting n', 'parse ms'), parse_rows)

@@ -258,13 +258,23 @@ class SchedulerMachine:
     # --- the indexes ------------------------------------------------------------------------
     def _see(self, seen: Sequence[Package]) -> QueueChange:
         """The latest ECS queue (kept as received: the caller hands a fresh one each time)."""
-        change = queue_change(self.seen_ids, seen)
-        self.seen, self.paired = seen, False
+        change = self._read_seen(seen)
+        self.paired = False
         self.seen_ids -= change.gone
         self.seen_ids |= change.new
         self.queued_dispatched -= change.gone
         self.queued_dispatched |= change.new & self.dispatched
         return change
+
+    def _read_seen(self, seen: Sequence[Package]) -> QueueChange:
+        """The O(n) part of taking a queue seen in: the one before it is let go (its n
+        references dropped) and its ids are read (``queue_change``)."""
+        self.seen = seen
+        return queue_change(self.seen_ids, seen)
+
+    def _read_queue(self, queue: Sequence[Package]) -> QueueChange:
+        """The O(n) part of taking a queue in (not kept: nothing to let go)."""
+        return queue_change(self.queue_ids, queue)
 
     def _dispatch(self, package_id: int) -> None:
         self.dispatched.add(package_id)
@@ -279,7 +289,7 @@ class SchedulerMachine:
         is waiting or dispatched. So a new arrival is a new id not dispatched, and a
         withdrawal a gone id still waiting. ``seen``: this tick's read of the same message as
         ``seen`` against the same ids (``paired``: the node's usual case), reused."""
-        change = seen if seen is not None else queue_change(self.queue_ids, queue)
+        change = seen if seen is not None else self._read_queue(queue)
         self.paired = False
         self.queue_ids -= change.gone
         self.queue_ids |= change.new

@@ -163,7 +163,7 @@ def test_bench_scheduler_quick_times_every_message_of_every_kind(tmp_path, capsy
     timed = [r for r in result['runs'] if r['part'] != 'node parse']
     cells = {(r['algorithm'], r['n'], r['part'], r['message']) for r in timed}
     assert len(cells) == len(timed) == (len(c.ALGORITHMS) * len(bench.QUICK_SIZES)
-                                        * 3 * len(bench.KINDS))
+                                        * len(bench.PARTS) * len(bench.KINDS))
     assert all(len(r['us']) == result['repeats'] == 5 for r in timed)
     assert all(v > 0 for r in timed if r['part'] != 'read' for v in r['us'])
     assert {f['figure'] for f in result['figures']} >= {
