@@ -19,13 +19,14 @@ The machine holds its own state (a heap would be costly to copy each tick) but d
 and reads no clock: ``react(inputs) -> outputs`` is its whole interface, plus snapshots for
 the hand-over between the FCFS and EDF nodes.
 
-Cost of a reaction to a /request message (docs/scheduling.md): the message is the whole ECS
-queue, so reading it is O(n): one pass that takes the ids into a set and two set differences
-against the last message's ids, all in C (``queue_change``). Everything the machine then
-decides and keeps is O(k log n) for k new or withdrawn ids: new ids are found from the end of
-the queue (the ECS appends in arrival order), pushed on the heap; withdrawn ids are removed;
-the recovery checks read only the dispatched packages still queued (one or two), kept as the
-queue changes. Nothing scans or sorts the waiting packages per message.
+Cost of a reaction to a /request message (docs/scheduling.md, section 5): the message is the
+whole ECS queue, so reading it is O(n): its ids into a set and diffed with the last ones
+(``queue_change``: one comprehension, set differences in C), the previous message let go.
+What the machine then decides and keeps is O(k log n) for k new or withdrawn ids: new ids
+are found from the end of the queue (the ECS appends in arrival order) and pushed on the
+heap, withdrawn ones removed, the id sets updated in place; the recovery checks read only
+the dispatched packages still queued (usually one at most), kept from the same change. No
+Python loop over the waiting packages, and no sort of them, per message.
 """
 
 from __future__ import annotations
