@@ -18,13 +18,23 @@ composition) neither ever happens.
 The machine holds its own state (a heap would be costly to copy each tick) but does no I/O
 and reads no clock: ``react(inputs) -> outputs`` is its whole interface, plus snapshots for
 the hand-over between the FCFS and EDF nodes.
+
+Cost of a reaction to a /request message (docs/scheduling.md, section 5): the message is the
+whole ECS queue, so reading it is O(n): its ids into a set and diffed with the last ones
+(``queue_change``: one comprehension, set differences in C), the previous message let go.
+What the machine then decides and keeps is O(k log n) for k new or withdrawn ids: new ids
+are found from the end of the queue (the ECS appends in arrival order) and pushed on the
+heap, withdrawn ones removed, the id sets updated in place; the recovery checks read only
+the dispatched packages still queued (usually one at most), kept from the same change. No
+Python loop over the waiting packages, and no sort of them, per message.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import NamedTuple
 
 from apds_ros2 import constants as c
 from apds_ros2.delivery.machine import Phase
@@ -84,6 +94,47 @@ class SsSnapshot:
     agv_available: bool = False
 
 
+class QueueChange(NamedTuple):
+    """What a queue message changed against the last one's ids (a tuple: made per message)."""
+
+    new: set[int]                     # in the message, not in the last one
+    gone: set[int]                    # in the last one, not in the message
+    repeated: bool                    # an id occurs twice in the message
+
+
+def queue_change(last: set[int], queue: Sequence[Package]) -> QueueChange:
+    """Read a queue message against the last one's ids. O(n) for the n packages of the
+    message (the message is the whole queue): one comprehension and one or two set
+    differences in C (the second only when the counts say an id is gone). The caller brings
+    ``last`` up to date from the change in O(k)."""
+    ids = {p.id for p in queue}
+    new = ids - last
+    gone = last - ids if len(last) > len(ids) - len(new) else set()
+    return QueueChange(new, gone, len(ids) != len(queue))
+
+
+def _in_queue_order(queue: Sequence[Package], wanted: set[int], repeated: bool) -> list[Package]:
+    """The packages of ``queue`` whose ids are ``wanted``, in queue order, the first of a
+    repeated id. Searched from the end, where the ECS appends arrivals: O(k) for k wanted ids
+    at the tail, O(n) at worst (and for a message with a repeated id, scanned whole)."""
+    if not wanted:
+        return []
+    if repeated:
+        found: dict[int, Package] = {}
+        for p in queue:
+            if p.id in wanted and p.id not in found:
+                found[p.id] = p
+        return list(found.values())
+    out = []
+    for p in reversed(queue):
+        if p.id in wanted:
+            out.append(p)
+            if len(out) == len(wanted):
+                break
+    out.reverse()
+    return out
+
+
 @dataclass
 class SchedulerMachine:
     """The SS machine under one policy (``constants.FCFS`` or ``constants.EDF``)."""
@@ -94,9 +145,14 @@ class SchedulerMachine:
     dispatched: set[int] = field(default_factory=set)
     order: HeapOrder = field(init=False)
     ds: DsView | None = None            # the DS's latest status
-    seen: tuple[Package, ...] = ()      # the latest ECS queue, unchecked
+    seen: Sequence[Package] = ()        # the latest ECS queue, unchecked (as received)
     sent_at: dict[int, float] = field(default_factory=dict)   # id -> t this SS (re)sent it
     active_since: float | None = None   # t of the first reaction since activation
+    # Indexes kept as the queue changes, so no reaction scans the waiting packages:
+    queue_ids: set[int] = field(default_factory=set)      # ids of the last queue taken
+    seen_ids: set[int] = field(default_factory=set)       # ids of ``seen``
+    queued_dispatched: set[int] = field(default_factory=set)   # dispatched & seen_ids
+    paired: bool = True                 # queue_ids == seen_ids: one message brought both
 
     def __post_init__(self) -> None:
         if self.algorithm not in KEYS:
@@ -116,12 +172,17 @@ class SchedulerMachine:
         """Take the inputs in without selecting (arrivals stamped, withdrawals dropped): what
         an outgoing SS does with inputs it received but had no tick to react to before the
         hand-over, so the snapshot carries them. Returns (arrived, withdrawn)."""
+        return self._observe(inp.t, inp.queue, inp.available, None)
+
+    def _observe(self, t: float, queue: Sequence[Package] | None, available: bool | None,
+                 seen: QueueChange | None) -> tuple[list[Package], list[int]]:
+        """``observe``; ``seen``: this tick's read of ``inp.seen`` when it is ``inp.queue``."""
         arrived: list[Package] = []
         withdrawn: list[int] = []
-        if inp.queue is not None:
-            arrived, withdrawn = self._take_queue(inp.queue, inp.t)
-        if inp.available is not None:
-            self.agv_available = inp.available
+        if queue is not None:
+            arrived, withdrawn = self._take_queue(queue, t, seen)
+        if available is not None:
+            self.agv_available = available
         return arrived, withdrawn
 
     def activated(self) -> None:
@@ -133,8 +194,8 @@ class SchedulerMachine:
         t = inp.t
         if inp.ds is not None:
             self.ds = inp.ds
-        if inp.seen is not None:
-            self.seen = tuple(inp.seen)
+        share = inp.seen is not None and inp.seen is inp.queue and self.paired
+        seen = None if inp.seen is None else self._see(inp.seen)
         if self.active_since is None:
             self.active_since = t
         lost = self._lost_selection(t)
@@ -146,12 +207,14 @@ class SchedulerMachine:
                 self.agv_available and self.pending):
             return SsOutputs(pending=self.pending, mode=self.mode, reacted=False)
         # Sending a lost selection again is this tick's selection: none is made.
-        arrived, withdrawn = self.observe(replace(inp, available=(
-            False if lost is not None else available)))
+        arrived, withdrawn = self._observe(t, inp.queue, False if lost is not None else available,
+                                           seen if share else None)
+        if inp.queue is not None and inp.queue is inp.seen:
+            self.paired = True
         selected = None
         if self.agv_available and self.pending:
             selected = self.order.pop()
-            self.dispatched.add(selected.id)
+            self._dispatch(selected.id)
             self.agv_available = False
         for p in (lost, selected):
             if p is not None:
@@ -171,13 +234,16 @@ class SchedulerMachine:
         then a dispatched package still in the ECS queue cannot be on its way, unless it was
         sent less than ``resend_after`` ago (the DS's word about it may still be coming; a
         package dispatched before this SS was active counts as sent when it became active).
+        The lowest such id; only the dispatched packages still queued are read.
         """
         if self.ds is None or not self.ds.idle_at_station:
             return None
-        for p in sorted(self.seen, key=lambda p: p.id):
-            if (p.id in self.dispatched and package_problem(p) is None
-                    and self._waited(self.sent_at.get(p.id, self.active_since), t)):
-                return p
+        for pid in sorted(self.queued_dispatched):
+            if self._waited(self.sent_at.get(pid, self.active_since), t):
+                p = next((p for p in self.seen if p.id == pid and package_problem(p) is None),
+                         None)     # a scan only for a package lost on its way
+                if p is not None:
+                    return p
         return None
 
     def _availability_lost(self, t: float, available: bool | None) -> bool:
@@ -188,19 +254,52 @@ class SchedulerMachine:
         if (self.agv_available or available is not None or ds is None or not ds.announced
                 or not ds.idle_at_station or not self._waited(self.active_since, t)):
             return False
-        return not any(p.id in self.dispatched for p in self.seen)
+        return not self.queued_dispatched
 
-    def _take_queue(self, queue: Iterable[Package], t: float) -> tuple[list[Package], list[int]]:
-        present: set[int] = set()
+    # --- the indexes ------------------------------------------------------------------------
+    def _see(self, seen: Sequence[Package]) -> QueueChange:
+        """The latest ECS queue (kept as received: the caller hands a fresh one each time)."""
+        change = self._read_seen(seen)
+        self.paired = False
+        self.seen_ids -= change.gone
+        self.seen_ids |= change.new
+        self.queued_dispatched -= change.gone
+        self.queued_dispatched |= change.new & self.dispatched
+        return change
+
+    def _read_seen(self, seen: Sequence[Package]) -> QueueChange:
+        """The O(n) part of taking a queue seen in: the one before it is let go (its n
+        references dropped) and its ids are read (``queue_change``)."""
+        self.seen = seen
+        return queue_change(self.seen_ids, seen)
+
+    def _read_queue(self, queue: Sequence[Package]) -> QueueChange:
+        """The O(n) part of taking a queue in (not kept: nothing to let go)."""
+        return queue_change(self.queue_ids, queue)
+
+    def _dispatch(self, package_id: int) -> None:
+        self.dispatched.add(package_id)
+        if package_id in self.seen_ids:
+            self.queued_dispatched.add(package_id)
+
+    def _take_queue(self, queue: Sequence[Package], t: float,
+                    seen: QueueChange | None = None) -> tuple[list[Package], list[int]]:
+        """Arrivals stamped and pushed, withdrawals removed, from the change in ids alone.
+
+        Kept true between messages: every waiting id is in ``queue_ids``, and every id there
+        is waiting or dispatched. So a new arrival is a new id not dispatched, and a
+        withdrawal a gone id still waiting. ``seen``: this tick's read of the same message as
+        ``seen`` against the same ids (``paired``: the node's usual case), reused."""
+        change = seen if seen is not None else self._read_queue(queue)
+        self.paired = False
+        self.queue_ids -= change.gone
+        self.queue_ids |= change.new
         arrived = []
-        for p in queue:
-            present.add(p.id)
-            if p.id in self.dispatched or p.id in self.order:
-                continue
+        for p in _in_queue_order(queue, change.new - self.dispatched, change.repeated):
             stamped = replace(p, arrival_time=t)
             self.order.push(stamped)
             arrived.append(stamped)
-        withdrawn = sorted(pid for pid in self.order.ids() if pid not in present)
+        withdrawn = sorted(pid for pid in change.gone if pid in self.order)
         for pid in withdrawn:
             self.order.remove(pid)
         return arrived, withdrawn
@@ -225,3 +324,6 @@ class SchedulerMachine:
         self.order = order
         self.dispatched = set(snap.dispatched_ids)
         self.agv_available = snap.agv_available
+        self.queue_ids = {p.id for p in snap.pending}   # as if the queue held just those
+        self.queued_dispatched = self.dispatched & self.seen_ids
+        self.paired = False

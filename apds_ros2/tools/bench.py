@@ -43,7 +43,8 @@ RESULTS_DIR = Path('bench') / 'results'      # the committed results, relative t
 # comes last: its loaded phase leaves the 1-minute load average high for minutes after.
 BENCHES: dict[str, tuple[str, str]] = {
     'table1': ('bench_table1.py', "Table 1 as ./apds demo computes it (lockstep)"),
-    'scheduler': ('bench_scheduler.py', 'time per selection, HeapOrder against NaiveScan'),
+    'scheduler': ('bench_scheduler.py',
+                  "the SS machine's reaction to one /request, against the naive machine"),
     'tracking': ('bench_tracking.py', 'lap time and max |e| per controller; Table 1 with each'),
     'resources': ('bench_resources.py', 'peak RSS and CPU time of the graph over Table 1'),
     'latency': ('bench_latency.py', 'realtime 2x: /displacement -> AGV reaction and command'),
