@@ -167,7 +167,7 @@ def test_bench_scheduler_quick_times_every_message_of_every_kind(tmp_path, capsy
     assert all(len(r['us']) == result['repeats'] == 5 for r in timed)
     assert all(v > 0 for r in timed if r['part'] != 'read' for v in r['us'])
     assert {f['figure'] for f in result['figures']} >= {
-        f'FCFS {k} at 1,000 waiting: machine / naive' for k in bench.KINDS}
+        f'SS FCFS, {k} at 1,000 waiting: machine / naive' for k in bench.KINDS}
 
 
 def test_bench_scheduler_that_times_nothing_fails(tmp_path, capsys):
