@@ -56,6 +56,8 @@ _KINDS = {
     w.ALGORITHM: SimEvent.KIND_ALGORITHM,
     # SimEvent has no lockstep kind: a dropped member goes out as a refusal on /ecs/ack.
     w.LOCKSTEP_DROPPED: SimEvent.KIND_REFUSED,
+    # Nor a lost kind: the judge's verdict goes out as an off-track event, reason "... lost".
+    w.LOST: SimEvent.KIND_OFF_TRACK,
 }
 START_POLL_S = 0.02        # lockstep: how often to check whether every participant joined
 WATCHDOG_S = 0.05          # lockstep: ack timeouts, and the pace of a run with no members
@@ -368,7 +370,7 @@ class EcsSimNode(Node):
             return
         log = self.get_logger()
         for ev in events:
-            if ev.kind in (w.REFUSED, w.OFF_TRACK):
+            if ev.kind in (w.REFUSED, w.OFF_TRACK, w.LOST):
                 log.warning(f'{ev.time:.1f} s {ev.kind} {ev.topic} {ev.package_id}: {ev.reason}')
             elif ev.kind != w.BACK_ON_TRACK:
                 log.info(f'{ev.time:.1f} s {ev.kind} {ev.package_id}: {ev.detail}')

@@ -31,7 +31,7 @@ from apds_ros2 import constants as c
 from apds_ros2.algorithm import SPELLINGS, parse_algorithm
 from apds_ros2.ecs.config import ConfigError, SimConfig
 from apds_ros2.ecs.random_requests import RandomRequests
-from apds_ros2.ecs.world import FROM_SCENARIO, World
+from apds_ros2.ecs.world import FROM_SCENARIO, LOST, World
 from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
@@ -277,6 +277,8 @@ class ScenarioRunner:
         """Why the run ends at ``now``, or None while it goes on."""
         if self.scenario.all_delivered and self.issued_all and self.world.complete:
             return 'all delivered'
+        if self.world.lost is not None:
+            return LOST
         if now >= self.scenario.max_time - DUE_TOLERANCE_S:
             return f'max_time {self.scenario.max_time:g} s reached'
         return None

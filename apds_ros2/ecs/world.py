@@ -8,8 +8,9 @@ The course simulator takes x/y velocities directly, so the kinematics are exactl
 Every rule returns a ``Decision`` and every decision becomes an ``Event`` (docs/simulator.md
 lists the rules and why each exists). The judge keeps, per package, when it arrived, was picked
 up and dropped off; the pose trace every control step; and how far and how long the vehicle
-was off the track. (How that record is written down, ``results_json``, is in ``results``; it is
-also importable from here, as the runners and analysis do.)
+was off the track, whether it got lost and how often it turned around (that side of the judge
+is ``judge.Judge``). (How the record is written down, ``results_json``, is in ``results``; it
+is also importable from here, as the runners and analysis do.)
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.judge import BACK_ON_TRACK, LOST, OFF_TRACK, Judge, reach_limit  # noqa: F401
 from apds_ros2.ecs.results import metrics, results_json, rounded  # noqa: F401 (re-exported)
 from apds_ros2.package import Package
 from apds_ros2.track.geometry import Track
@@ -27,13 +29,12 @@ from apds_ros2.track.geometry import Track
 if TYPE_CHECKING:
     from apds_ros2.ecs.random_requests import RandomRequests
 
-# Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*).
+# Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*); OFF_TRACK,
+# BACK_ON_TRACK and LOST are the judge's (judge.py).
 ARRIVED = 'arrived'
 PICKED_UP = 'picked_up'
 DELIVERED = 'delivered'
 REFUSED = 'refused'
-OFF_TRACK = 'off_track'
-BACK_ON_TRACK = 'back_on_track'
 ALGORITHM = 'algorithm'
 LOCKSTEP_DROPPED = 'lockstep_dropped'   # a lockstep member was dropped (node-level)
 
@@ -142,7 +143,8 @@ class World:
                  substeps: int = DEFAULT_SUBSTEPS,
                  off_track_limit: float = DEFAULT_OFF_TRACK_LIMIT_FT,
                  pose: tuple[float, float, float] | None = None,
-                 arrival_radius: float = c.ARRIVAL_RADIUS_FT) -> None:
+                 arrival_radius: float = c.ARRIVAL_RADIUS_FT,
+                 lost_limit: float | None = None) -> None:
         if algorithm not in c.ALGORITHMS:
             raise ValueError(f'algorithm must be one of {c.ALGORITHMS}, got {algorithm!r}')
         if not (isinstance(substeps, int) and substeps >= 1):
@@ -154,6 +156,10 @@ class World:
         self.substeps = substeps
         self.off_track_limit = float(off_track_limit)
         self.arrival_radius = float(arrival_radius)
+        lost_limit = reach_limit(track, self.arrival_radius) if lost_limit is None else lost_limit
+        if not (_finite(lost_limit) and lost_limit > 0):
+            raise ValueError(f'lost_limit must be > 0 ft, got {lost_limit!r}')
+        self.judge = Judge(self.off_track_limit, float(lost_limit), track.half_width)
         x, y, theta = pose if pose is not None else (
             track.pickup.x, track.pickup.y, track.start_heading)
         if not _finite(x, y, theta):
@@ -175,10 +181,6 @@ class World:
         self.events: list[Event] = []
         self._pending: list[Event] = []
         self.trace: list[tuple[float, float, float, float, float]] = []
-        self.max_abs_e = 0.0
-        self.time_beyond_limit = 0.0
-        self.time_beyond_half_width = 0.0
-        self._off_track = False
         self._judge(0.0, self.e, 0.0)
         self._sample()
         # Where the labelled point of each house sits off the centreline: a request location
@@ -198,6 +200,23 @@ class World:
         ours = [p for p in self.packages.values() if p.source == FROM_SCENARIO]
         return (len(ours) == self.expected_scenario_requests
                 and all(p.dropped_off is not None for p in ours))
+
+    @property
+    def lost(self) -> dict[str, Any] | None:
+        """When and where the judge declared the vehicle lost (None: it is not)."""
+        return self.judge.lost
+
+    @property
+    def max_abs_e(self) -> float:
+        return self.judge.max_abs_e
+
+    @property
+    def time_beyond_limit(self) -> float:
+        return self.judge.time_beyond_limit
+
+    @property
+    def time_beyond_half_width(self) -> float:
+        return self.judge.time_beyond_half_width
 
     @property
     def moving(self) -> bool:
@@ -240,6 +259,7 @@ class World:
             raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
         t0 = self.time
         end = t0 + dt if now is None else float(now)
+        self.judge.rotate(self.vx, self.vy, self.omega, dt)
         if self.moving:
             self._still_since = None
             h = dt / self.substeps
@@ -265,19 +285,8 @@ class World:
         self.trace.append((self.time, self.x, self.y, self.theta, self.e))
 
     def _judge(self, t: float, e: float, h: float) -> None:
-        a = abs(e)
-        self.max_abs_e = max(self.max_abs_e, a)
-        if a > self.off_track_limit:
-            self.time_beyond_limit += h
-        if a > self.track.half_width:
-            self.time_beyond_half_width += h
-        if a > self.off_track_limit and not self._off_track:
-            self._off_track = True
-            self._event(OFF_TRACK, time=t, detail=f'e = {e:.3f} ft',
-                        reason=f'|e| > off-track limit {self.off_track_limit:g} ft')
-        elif a <= self.off_track_limit and self._off_track:
-            self._off_track = False
-            self._event(BACK_ON_TRACK, time=t, detail=f'e = {e:.3f} ft')
+        for kind, reason, detail in self.judge.observe(t, e, h):
+            self._event(kind, time=t, reason=reason, detail=detail)
 
     # --- rules -----------------------------------------------------------------------------
     def request_problem(self, house: int, delivery_time: float, deadline: float,
@@ -461,14 +470,9 @@ class World:
             'time': self.time,
             'algorithm': self.algorithm,
             'packages': [p.as_dict() for p in packages],
-            'displacement': {
-                'max_abs': self.max_abs_e,
-                'off_track_limit': self.off_track_limit,
-                'half_width': self.track.half_width,
-                'time_beyond_limit': self.time_beyond_limit,
-                'time_beyond_half_width': self.time_beyond_half_width,
-                'off_track_events': sum(e.kind == OFF_TRACK for e in self.events),
-            },
+            'displacement': self.judge.as_dict(),
+            'lost': self.judge.lost,
+            'turn_arounds': self.judge.turn_arounds,
             'refusals': sum(e.kind == REFUSED for e in self.events),
             'events': [e.as_dict() for e in self.events],
             'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
