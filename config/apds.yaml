@@ -19,6 +19,12 @@ ds:
     arrival_radius: 45.0      # ft = 4.5 * epsilon_2
     resend_after: 1.0         # s of sim time between /delivered reports until confirmed
     max_reports: 5
+    # The way round to a house or back: by the expected time, the distance at `speed` plus a
+    # turn-around (half a turn at `turn_around_rate`) when the AGV faces the other way. Both
+    # are the AGV's own parameters of those names: keep them equal to the agv's above.
+    direction_rule: expected_time   # or shorter_way: the distance only (the old rule)
+    speed: 30.0                     # ft/s, the agv's straight_speed
+    turn_around_rate: 0.39269908169872414   # rad/s = pi/8: a turn-around costs pi/rate = 8 s
 apds_lifecycle_manager:
   ros__parameters:
     # node_names: given by whoever starts the system, from apds_ros2/system/description.py

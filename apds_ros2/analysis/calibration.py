@@ -120,10 +120,13 @@ def calibrate(runs: int = 24, packages: int = 8, seed: int = 1000,
                 'max': max(values)}
 
     ambiguous = {k: sorted(v) for k, v in {**ways, **rets}.items() if len(v) > 1}
+    direction, return_direction = sv.rule_directions()
+    # Where the DS did other than its rule predicts from the stop points (the model's keys).
+    unlike = sorted({(k, w) for k, v in ways.items() for w in v if w != direction[k]}
+                    | {(k, w) for k, v in rets.items() for w in v if w != return_direction[k]})
     model = sv.TableModel(out={k: stats(v)['mean'] for k, v in sorted(outs.items())},
-                       back={k: stats(v)['mean'] for k, v in sorted(backs.items())},
-                       direction={k: min(v) for k, v in sorted(ways.items())},
-                       return_direction={k: min(v) for k, v in sorted(rets.items())})
+                          back={k: stats(v)['mean'] for k, v in sorted(backs.items())},
+                          direction=direction, return_direction=return_direction)
     lags = sorted({r.pickup_lag for r in records})
     info = {'legs': len(records), 'runs': runs, 'packages': packages, 'seed': seed,
             'out': {k: stats(v) for k, v in sorted(outs.items())},
@@ -133,7 +136,8 @@ def calibrate(runs: int = 24, packages: int = 8, seed: int = 1000,
             'turned_back': {k: sorted({r.turned_back for r in records
                                        if (r.way, r.house) == k and r.back is not None})
                             for k in sorted(backs)},
-            'ambiguous_directions': ambiguous, 'pickup_lag_residuals': lags}
+            'ambiguous_directions': ambiguous, 'unlike_the_rule': unlike,
+            'pickup_lag_residuals': lags}
     return model, info
 
 
@@ -170,7 +174,8 @@ def main(argv: Sequence[str] | None = None, prog: str = 'python -m apds_ros2.ana
             print(f'  {_fmt_key(k)}: back {sv.SIDE_NAMES[model.return_direction[k]]:>3}, turned '
                   f'{info["turned_back"][k]}, n {s["n"]:3d}  mean {s["mean"]:6.2f}  '
                   f'sd {s["sd"]:5.2f}  min {s["min"]:6.1f}  max {s["max"]:6.1f}')
-        print(f'directions seen both ways: {info["ambiguous_directions"] or "none"}')
+        print(f'directions seen both ways: {info["ambiguous_directions"] or "none"}; '
+              f'unlike the rule: {info["unlike_the_rule"] or "none"}')
         print(f'pickup lag sv.residuals (pickup - max(available + {sv.LAG_AVAILABLE:g}, '
               f'arrival + {sv.LAG_ARRIVAL:g})): {info["pickup_lag_residuals"]}')
         names = {sv.START: 'sv.START', CCW: 'CCW', CW: 'CW'}

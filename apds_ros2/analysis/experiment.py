@@ -111,7 +111,7 @@ def run_workload(job: tuple[Settings, int]) -> dict[str, Any]:
             'max_abs_residual': max(abs(r['drop_predicted'] - r['drop_simulated'])
                                     for r in sim_rows),
         }
-    search = {k: v for k, v in cmp[op.OPTIMAL]['search'].items() if k != 'seconds'}
+    search = dict(cmp[op.OPTIMAL]['search'])
     policies[op.OPTIMAL]['search'] = search
     dispatched = {alg: list(op.dispatch(model, jobs, alg)) for alg in (c.FCFS, c.EDF)}
     if settings.model == 'pose':

@@ -42,6 +42,7 @@ from apds_ros2.system.composition import OfflineOptions
 EPS = 1e-6
 POLICIES = (c.FCFS, c.EDF)
 OPTIMAL = 'OPTIMAL'
+TIMING = 'timing'          # compare()'s wall-clock figures (kept out of results files)
 
 
 def fcfs_key(j: Job) -> tuple:
@@ -77,12 +78,12 @@ class Solution:
     nodes: int = 0          # partial sequences expanded
     pruned: int = 0         # by the bounds
     dominated: int = 0      # by an earlier partial schedule
-    seconds: float = 0.0
+    seconds: float = 0.0    # wall clock: not in as_dict (results are the same every run)
 
     def as_dict(self) -> dict[str, Any]:
         return {'order': list(self.order), 'max_lateness': self.max_lateness,
                 'makespan': self.makespan, 'nodes': self.nodes, 'pruned': self.pruned,
-                'dominated': self.dominated, 'seconds': round(self.seconds, 3)}
+                'dominated': self.dominated}
 
 
 def _solution(jobs: Sequence[Job], tl: Timeline, **stats: Any) -> Solution:
@@ -247,7 +248,9 @@ def compare(by_algorithm_results: dict[str, dict], model: ServiceModel | None = 
     constants) for its predicted drop-offs; the optimum is the branch and bound on the
     model, started from those orders; with ``replay`` its order is also run through the
     composition (``options`` as the runs had; scenario = the jobs) with a fixed-order SS.
-    Gaps are policy minus optimum, predicted (>= 0 by construction) and simulated."""
+    Gaps are policy minus optimum, predicted (>= 0 by construction) and simulated.
+    ``timing`` holds the search's wall-clock seconds, the one figure that differs from run to
+    run: the report writes it to timing.json, apart from results.json."""
     model = model or sv.PoseModel(options)
     runs = {a: by_algorithm_results[a] for a in POLICIES if a in by_algorithm_results}
     if not runs:
@@ -268,6 +271,7 @@ def compare(by_algorithm_results: dict[str, dict], model: ServiceModel | None = 
             options or OfflineOptions(), scenario=scenario_of_jobs(jobs), algorithm=c.FCFS))
     out[OPTIMAL] = _policy_block(jobs, best.timeline, replayed)
     out[OPTIMAL]['search'] = best.as_dict()
+    out[TIMING] = {'search_seconds': round(best.seconds, 3)}
     for alg in runs:
         gap = {}
         for kind in ('predicted', 'simulated'):
@@ -322,8 +326,9 @@ def format_compare(result: dict[str, Any]) -> str:
                 lines.append(f'{a:>8} - OPTIMAL ({kind}): Lmax {g["max_lateness"]:+.1f} s, '
                              f'makespan {g["makespan"]:+.1f} s')
     s = result[OPTIMAL]['search']
+    seconds = result.get(TIMING, {}).get('search_seconds')
     lines.append(f'search: {s["nodes"]} nodes, {s["pruned"]} pruned, {s["dominated"]} '
-                 f'dominated, {s["seconds"]:.1f} s')
+                 f'dominated' + ('' if seconds is None else f', {seconds:.1f} s'))
     return '\n'.join(lines)
 
 

@@ -21,13 +21,15 @@ Two models give ``out`` and ``back``:
 
 ``TableModel``: constants per (where the AGV starts from, house). The AGV waits at the
 station facing the way it came back (``side``: the return direction, or ``START`` for the
-initial pose); the DS leaves the shorter way round (turning around first if it faces the
-other way) and comes back the shorter way from where it stopped. So ``out`` is keyed by
-(side, house) and ``back`` by (direction of arrival at the house, house); the directions are
-those the DS took in the calibration runs. The constants are means over calibration legs
-(``calibrate``); a leg's real duration scatters around them by several seconds, because the
-bang-bang AGV's number of entries into left/right (each restarts the turn speed
-30/(1+e^-(t-5)) from 0.2 ft/s) depends on the exact pose it departs from.
+initial pose); the DS leaves by its way-round rule (``delivery.machine.way_round``: by the
+expected time, a turn-around included, unless ``direction_rule`` says the shorter way) and
+comes back by the same rule from where it stopped. So ``out`` is keyed by (side, house) and
+``back`` by (direction of arrival at the house, house); the directions are the DS's rule
+applied where the AGV stops (``rule_directions``: the point of the centreline, coming that
+way, where the place is first within the arrival radius). The constants are means over
+calibration legs (``calibrate``); a leg's real duration scatters around them by several
+seconds, because the bang-bang AGV's number of entries into left/right (each restarts the
+turn speed 30/(1+e^-(t-5)) from 0.2 ft/s) depends on the exact pose it departs from.
 
 ``PoseModel``: exact. Each leg is run through the real machines (World, AGV, DS, SS) from the
 state the previous leg left, a copy of the whole composition, and memoised by the sequence of
@@ -51,12 +53,13 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from apds_ros2 import constants as c
+from apds_ros2.delivery import machine as ds
 from apds_ros2.ecs.scenario import Scenario
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs, SsOutputs
 from apds_ros2.scheduler.policies import HeapOrder
 from apds_ros2.system.composition import Composition, OfflineOptions, scenario_of
 from apds_ros2.system.offline import run_offline
-from apds_ros2.track.geometry import CCW, CW, Track
+from apds_ros2.track.geometry import CCW, CW, Place, Track, default_track
 
 STEP = c.CONTROL_PERIOD_S
 LAG_AVAILABLE = 2 * STEP     # s: DS says available -> a waiting package is picked up
@@ -282,30 +285,56 @@ class TableModel:
                           name='table-uniform')
 
 
+def stop_s(track: Track, place: Place, coming: int,
+           radius: float = c.ARRIVAL_RADIUS_FT) -> float:
+    """Arc length where an AGV coming ``coming`` (CCW/CW) along the centreline first has
+    ``place`` within ``radius`` (the DS stops there), to a foot."""
+    for back in range(int(radius) + 1):
+        x, y = track.point_at(place.s - coming * back)
+        if math.hypot(x - place.x, y - place.y) > radius:
+            return (place.s - coming * (back - 1)) % track.length
+    return place.s
+
+
+def rule_directions(params: ds.DsParams | None = None, track: Track | None = None
+                    ) -> tuple[dict[tuple[int, int], int], dict[tuple[int, int], int]]:
+    """The DS's way-round rule (``ds.way_round``) at the station and at each house: the
+    ``direction`` and ``return_direction`` tables of a TableModel."""
+    params, track = params or ds.DsParams(), track or default_track()
+    station = track.pickup
+    start = track.travel_direction(station.s, track.start_heading)
+    direction, back = {}, {}
+    for house, place in track.houses.items():
+        for side in (START, CCW, CW):
+            s_from = station.s if side == START else stop_s(track, station, side)
+            going = start if side == START else side
+            direction[(side, house)] = ds.way_round(track, s_from, going, place.s, params)
+        for way in (CCW, CW):
+            back[(way, house)] = ds.way_round(track, stop_s(track, place, way), way,
+                                              station.s, params)
+    return direction, back
+
+
 # Measured by `python -m apds_ros2.analysis.service calibrate` (defaults: 24 seeded runs of
-# 8 packages released at t = 0 to uniform houses, delivery times 1..6 s, FCFS, spec AGV):
+# 8 packages released at t = 0 to uniform houses, delivery times 1..6 s, FCFS, spec AGV,
+# the DS's default way-round rule):
 # the mean over that command's legs of each key (docs/scheduling.md lists n, sd, min, max).
 CALIBRATED_OUT = {
     (START, 1): 66.1, (START, 2): 26.1, (START, 3): 31.4,
-    (CCW, 1): 68.42, (CCW, 2): 32.08, (CCW, 3): 33.38,
-    (CW, 1): 76.13, (CW, 2): 37.63, (CW, 3): 29.81,
+    (CCW, 1): 72.39, (CCW, 2): 33.94, (CCW, 3): 32.24,
+    (CW, 1): 65.06, (CW, 2): 37.62, (CW, 3): 29.93,
 }
 CALIBRATED_BACK = {
-    (CCW, 1): 72.72, (CW, 1): 67.84, (CCW, 2): 39.33, (CW, 3): 31.98,
+    (CCW, 1): 60.61, (CW, 1): 75.08, (CCW, 2): 38.75, (CW, 3): 31.85,
 }
-CALIBRATED_DIRECTION = {
-    (START, 1): CW, (START, 2): CCW, (START, 3): CW,
-    (CCW, 1): CW, (CCW, 2): CCW, (CCW, 3): CW,
-    (CW, 1): CCW, (CW, 2): CCW, (CW, 3): CW,
-}
-CALIBRATED_RETURN = {(CCW, 1): CW, (CW, 1): CCW, (CCW, 2): CW, (CW, 3): CCW}
 
 
 def calibrated_model() -> TableModel:
-    """The table model of the course track with the spec's AGV (constants above)."""
+    """The table model of the course track with the spec's AGV and the DS's default rule
+    (constants above, directions by ``rule_directions``)."""
+    direction, back = rule_directions()
     return TableModel(out=dict(CALIBRATED_OUT), back=dict(CALIBRATED_BACK),
-                      direction=dict(CALIBRATED_DIRECTION),
-                      return_direction=dict(CALIBRATED_RETURN), name='table')
+                      direction=direction, return_direction=back, name='table')
 
 
 # --- the exact model ---------------------------------------------------------------------------

@@ -1,9 +1,14 @@
 """The delivery service (DS) machine: links the SS and the AGV, reports to the ECS.
 
-Phases: at_station -> (selection: /pickup, depart the shorter way round) -> to_house ->
+Phases: at_station -> (selection: /pickup, depart the quicker way round) -> to_house ->
 (within 45 ft: stop) -> delivering -> (stood still for delivery_time: /delivered; the id
-leaves the ECS queue) -> returning (the shorter way) -> (within 45 ft of the station: stop,
+leaves the ECS queue) -> returning (the quicker way) -> (within 45 ft of the station: stop,
 /apds/available) -> at_station. A change of travel direction is a turn_around command.
+
+The way round (``way_round``, docs/scheduling.md): by the expected time, the distance at the
+AGV's straight speed plus, the other way from the one the AGV faces, the turn-around (half a
+turn at ``turn_around_rate``: 8 s at pi/8 rad/s, worth 240 ft at 30 ft/s); ``direction_rule``
+``shorter_way`` is the old rule, the shorter distance whatever the turn-around costs.
 
 Stillness is judged from the pose the ECS reports (unchanged between two ticks), not from
 when the stop was commanded, because the ECS counts delivery_time from when the AGV really
@@ -47,6 +52,16 @@ class Action(StrEnum):
     TURN_AROUND = 'turn_around'
 
 
+class DirectionRule(StrEnum):
+    """How the DS chooses its way round (DsParams.direction_rule)."""
+
+    EXPECTED_TIME = 'expected_time'   # distance / speed, plus the turn-around if one is needed
+    SHORTER_WAY = 'shorter_way'       # distance only (the rule before issue 13)
+
+
+DIRECTION_RULES = tuple(r.value for r in DirectionRule)
+
+
 class Verdict(StrEnum):
     """What became of an offered selection."""
 
@@ -64,6 +79,23 @@ class DsParams:
     max_reports: int = 5                          # /delivered sends before giving up
     stall_after: float = 2.0                      # s: a leg's command again (the watchdog)
     max_held: int = 100                           # selections held for the machine at most
+    direction_rule: str = DirectionRule.EXPECTED_TIME   # how the way round is chosen
+    speed: float = c.STRAIGHT_SPEED_FTPS          # ft/s: the AGV's, to reckon a way's time
+    turn_around_rate: float = math.pi / 8         # rad/s: the AGV's, to reckon a turn-around
+
+    def __post_init__(self) -> None:
+        if self.direction_rule not in DIRECTION_RULES:
+            raise ValueError(f'direction_rule must be one of {DIRECTION_RULES}, '
+                             f'not {self.direction_rule!r}')
+        for name in ('speed', 'turn_around_rate'):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f'{name} must be a positive number, not {value!r}')
+
+    @property
+    def turn_around_s(self) -> float:
+        """What a turn-around costs: half a turn at turn_around_rate."""
+        return math.pi / self.turn_around_rate
 
 
 @dataclass(frozen=True)
@@ -121,13 +153,26 @@ class DsState:
     reissued_at: float | None = None     # the watchdog's last command
 
 
+def way_round(track: Track, s_from: float, going: int, s_to: float,
+              params: DsParams) -> int:
+    """The way round (CCW or CW) from arc length ``s_from``, facing ``going``, to ``s_to``
+    under ``params.direction_rule``; on a tie the way the AGV faces. The one rule: the DS
+    plans by it and the service model (analysis/service.py) predicts by it."""
+    if params.direction_rule == DirectionRule.SHORTER_WAY:
+        return track.shorter_direction(s_from, s_to)[0]
+    other = -going
+    ahead = track.distance_along(s_from, s_to, going) / params.speed
+    behind = track.distance_along(s_from, s_to, other) / params.speed + params.turn_around_s
+    return other if behind < ahead else going
+
+
 def plan(track: Track, x: float, y: float, theta: float,
-         target_x: float, target_y: float) -> tuple[Action, int]:
-    """Start (or turn around first) to go the shorter way round to the target."""
+         target_x: float, target_y: float, params: DsParams) -> tuple[Action, int]:
+    """Start (or turn around first) to go the chosen way round to the target."""
     here = track.project(x, y)
     there = track.project(target_x, target_y)
-    direction, _ = track.shorter_direction(here.s, there.s)
     going = track.travel_direction(here.s, theta)
+    direction = way_round(track, here.s, going, there.s, params)
     return (Action.START if going == direction else Action.TURN_AROUND), direction
 
 
@@ -236,7 +281,7 @@ def _watchdog(s: DsState, inp: DsInputs, track: Track, params: DsParams,
     else:
         target = ((s.package.location_x, s.package.location_y) if s.package else
                   (track.pickup.x, track.pickup.y))
-        action, direction = plan(track, inp.x, inp.y, inp.theta, *target)
+        action, direction = plan(track, inp.x, inp.y, inp.theta, *target, params)
     pid = s.package.id if s.package else NO_PACKAGE
     s, cmd = _command(replace(s, reissued_at=inp.t), action, direction, *target, pid)
     why = (f'the AGV {"keeps moving at the house" if action is Action.STOP else "stands"} '
@@ -263,7 +308,8 @@ def _at_station(s: DsState, inp: DsInputs, track: Track,
                 params: DsParams) -> tuple[DsState, DsOutputs]:
     if s.waiting is not None:
         p = s.waiting
-        action, direction = plan(track, inp.x, inp.y, inp.theta, p.location_x, p.location_y)
+        action, direction = plan(track, inp.x, inp.y, inp.theta, p.location_x, p.location_y,
+                                 params)
         s, cmd = _command(s, action, direction, p.location_x, p.location_y, p.id)
         s = replace(s, phase=Phase.TO_HOUSE, package=p, waiting=None, announced=False,
                     reported_at=None, reports=0)
@@ -289,10 +335,10 @@ def _delivering(s: DsState, inp: DsInputs, track: Track,
         confirmed = (inp.queue_ids is not None and inp.t > s.reported_at
                      and p.id not in inp.queue_ids)
         if confirmed:
-            return _leave_house(s, inp, track, problem=None)
+            return _leave_house(s, inp, track, params, problem=None)
         if inp.t - s.reported_at >= params.resend_after - 1e-9:
             if s.reports >= params.max_reports:
-                return _leave_house(s, inp, track, problem=(
+                return _leave_house(s, inp, track, params, problem=(
                     f'package {p.id}: the ECS did not take {s.reports} delivery reports; '
                     'returning to the station without confirmation'))
             s = replace(s, reported_at=inp.t, reports=s.reports + 1)
@@ -304,10 +350,10 @@ def _delivering(s: DsState, inp: DsInputs, track: Track,
     return s, DsOutputs()
 
 
-def _leave_house(s: DsState, inp: DsInputs, track: Track,
+def _leave_house(s: DsState, inp: DsInputs, track: Track, params: DsParams,
                  problem: str | None) -> tuple[DsState, DsOutputs]:
     station = track.pickup
-    action, direction = plan(track, inp.x, inp.y, inp.theta, station.x, station.y)
+    action, direction = plan(track, inp.x, inp.y, inp.theta, station.x, station.y, params)
     s, cmd = _command(s, action, direction, station.x, station.y, NO_PACKAGE)
     s = replace(s, phase=Phase.RETURNING, last_delivered_id=s.package.id, package=None,
                 delivered_count=s.delivered_count + (problem is None), reported_at=None)

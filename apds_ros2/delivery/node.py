@@ -54,7 +54,7 @@ class DeliveryNode(ApdsLifecycleNode):
         super().__init__(c.DS_NODE, **kwargs)
         self._track_file = declare(self, 'track_file', '',
                                    'Track file (docs/track.md); empty = the course track.')
-        self._params = m.DsParams(
+        self._values = dict(
             arrival_radius=declare(self, 'arrival_radius', c.ARRIVAL_RADIUS_FT,
                                    'ft: within this of a house or the station counts as there',
                                    low=0.0),
@@ -66,7 +66,18 @@ class DeliveryNode(ApdsLifecycleNode):
             stall_after=declare(
                 self, 'stall_after', 2.0, 's: the AGV standing still this long on a leg (or '
                 'moving this long at a house) gets the leg\'s command again', low=0.0),
+            direction_rule=declare(
+                self, 'direction_rule', m.DirectionRule.EXPECTED_TIME.value,
+                "the way round: 'expected_time' (distance at speed plus the turn-around "
+                "if the AGV faces the other way) or 'shorter_way' (distance only)"),
+            speed=declare(self, 'speed', c.STRAIGHT_SPEED_FTPS,
+                          "ft/s: the AGV's straight speed, to reckon a way's time", low=0.0),
+            turn_around_rate=declare(
+                self, 'turn_around_rate', math.pi / 8,
+                "rad/s: the AGV's turn-around rate (its own parameter of that name): a "
+                'turn-around, half a turn, costs pi / rate s (8 s at pi/8)', low=0.0),
         )
+        self._params = m.DsParams()
         self._track: Track | None = None
         self._state = m.DsState()
         self._pose = {'x': math.nan, 'y': math.nan, 'theta': math.nan}
@@ -82,6 +93,7 @@ class DeliveryNode(ApdsLifecycleNode):
     # --- lifecycle ------------------------------------------------------------------------
     @guarded
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._params = m.DsParams(**self._values)
         self._track = load_track(self._track_file) if self._track_file else default_track()
         self._state = m.resumed(self._state, m.DsState())
         self.lifecycle_publishers([(c.CMD, AgvCommand), (c.PICKUP, PickupRequest),

@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from apds_ros2.analysis.optimal import TIMING
 from apds_ros2.ecs.world import rounded
 from apds_ros2.report import table
 from apds_ros2.report.document import report_markdown
@@ -36,10 +37,16 @@ def summary(results: Mapping[str, Any]) -> dict[str, Any]:
         'complete': results['complete'],
         'sim_time': results['time'],
         'max_abs_displacement': results['displacement']['max_abs'],
+        'turn_arounds': results.get('turn_arounds'),
+        'end': results.get('end'),
+        'lost': results.get('lost'),
     }
 
 
 # --- the folder ----------------------------------------------------------------------------
+def _json(doc: Mapping[str, Any]) -> str:
+    return json.dumps(rounded(dict(doc)), indent=1, sort_keys=True) + '\n'
+
 
 Optimal = Mapping[str, Any] | None
 
@@ -82,14 +89,19 @@ def write_report(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     if callable(optimal):
         optimal = optimal()
     doc: dict[str, Any] = {alg: summary(r) for alg, r in by_algorithm.items()}
+    timing: dict[str, Any] = {'run_wall_seconds': {
+        alg: r['wall_time'] for alg, r in by_algorithm.items() if 'wall_time' in r}}
     if optimal is not None:
+        optimal = dict(optimal)
+        timing['optimal'] = optimal.pop(TIMING, None)
         doc['optimal'] = optimal
-    (out / 'results.json').write_text(json.dumps(rounded(doc), indent=1, sort_keys=True) + '\n')
+    (out / 'results.json').write_text(_json(doc))
+    (out / 'timing.json').write_text(_json(timing))
     (out / 'table.md').write_text(table.markdown(by_algorithm))
     (out / 'table.csv').write_text(table.csv_text(by_algorithm))
-    written += [out / 'results.json', out / 'table.md', out / 'table.csv']
+    written += [out / 'results.json', out / 'timing.json', out / 'table.md', out / 'table.csv']
     if graph is not None:
-        graph_file.write_text(json.dumps(rounded(dict(graph)), indent=1, sort_keys=True) + '\n')
+        graph_file.write_text(_json(graph))
         written.append(graph_file)
     if plots:
         written += plotting.write_plots(out, by_algorithm,

@@ -44,6 +44,15 @@ def summary(by_algorithm: Mapping[str, Results]) -> list[tuple[str, Any, Any, An
             for alg, r in by_algorithm.items()]
 
 
+def ending(results: Results) -> str:
+    """How the run ended, as the simulator's judge says: 'all delivered at 615.9 s', 'lost at
+    15.8 s' ('-' when the record has no end)."""
+    end = results.get('end')
+    if not end:
+        return '-'
+    return f"{end['reason']} at {_fmt(float(end['time']))} s"
+
+
 def markdown(by_algorithm: Mapping[str, Results]) -> str:
     algs = list(by_algorithm)
     head = ['Arrival (s)', 'Delivery time (s)', 'House', 'Deadline (s)']
@@ -55,10 +64,12 @@ def markdown(by_algorithm: Mapping[str, Results]) -> str:
         for alg in algs:
             cells += [row.get(f'{alg}_dropped_off'), row.get(f'{alg}_lateness')]
         lines.append('| ' + ' | '.join(_fmt(v) for v in cells) + ' |')
-    lines += ['', '| Algorithm | Max lateness (s) | Makespan (s) | Latest drop-off (s) |',
-              '|---|---|---|---|']
+    lines += ['', '| Algorithm | Max lateness (s) | Makespan (s) | Latest drop-off (s) '
+                  '| Turn-arounds | End |', '|---|---|---|---|---|---|']
     for alg, lateness, makespan, latest in summary(by_algorithm):
-        lines.append(f'| {alg} | {_fmt(lateness)} | {_fmt(makespan)} | {_fmt(latest)} |')
+        r = by_algorithm[alg]
+        lines.append(f'| {alg} | {_fmt(lateness)} | {_fmt(makespan)} | {_fmt(latest)} '
+                     f'| {_fmt(r.get("turn_arounds"))} | {ending(r)} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -90,6 +101,8 @@ def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None =
         lines.append(line)
     lines.append('')
     for alg, lateness, makespan, latest in summary(by_algorithm):
+        r = by_algorithm[alg]
         lines.append(f'{alg:>5}: max lateness {_fmt(lateness)} s, makespan {_fmt(makespan)} s '
-                     f'(latest drop-off {_fmt(latest)} s)')
+                     f'(latest drop-off {_fmt(latest)} s), {_fmt(r.get("turn_arounds"))} '
+                     f'turn-arounds; end: {ending(r)}')
     return '\n'.join(lines) + '\n'

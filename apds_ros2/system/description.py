@@ -88,6 +88,7 @@ class SystemOptions:
     executor: str = c.EVENTS_EXECUTOR
     timeout: float = 600.0             # wall s before giving up on a run
     agv_overrides: dict[str, Any] = field(default_factory=dict)
+    ds_overrides: dict[str, Any] = field(default_factory=dict)
     sim_overrides: dict[str, Any] = field(default_factory=dict)
     manager_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -137,6 +138,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
     values = {'lockstep': options.lockstep}
     if spec is AGV:
         values.update(options.agv_overrides)
+    if spec is DS:
+        values.update(options.ds_overrides)
     if spec is MANAGER:
         values['node_names'] = list(MANAGED_NAMES)
         values.update(options.manager_overrides)

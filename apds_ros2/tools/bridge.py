@@ -13,7 +13,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from apds_ros2 import constants as c
-from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides, command_parser
+from apds_ros2.tools.options import (
+    add_algorithm,
+    add_node_options,
+    agv_overrides,
+    command_parser,
+    ds_overrides,
+)
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
@@ -65,7 +71,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
 
     options = RunOptions(mode='realtime', with_sim=False, executor=args.executor,
                          timeout=float('inf'), algorithm=args.algorithm,
-                         agv_overrides=agv_overrides(args))
+                         agv_overrides=agv_overrides(args), ds_overrides=ds_overrides(args))
     context = Context()
     rclpy.init(args=[prog, *options.ros_args()], context=context)
     system: Any = None

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
 from apds_ros2.algorithm import parse_algorithm
-from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides
+from apds_ros2.tools.options import add_algorithm, add_node_options, agv_overrides, ds_overrides
 
 if TYPE_CHECKING:
     from concurrent.futures import Future, ProcessPoolExecutor
@@ -75,7 +75,7 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
     from apds_ros2.system.bringup import RunOptions
     return RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                       algorithm=algorithm, results_file=results_file, executor=args.executor,
-                      agv_overrides=agv_overrides(args),
+                      agv_overrides=agv_overrides(args), ds_overrides=ds_overrides(args),
                       sim_overrides={'seed': args.seed})
 
 
@@ -159,7 +159,7 @@ def demo(argv: Sequence[str]) -> int:
                  f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
                  f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
             if not results['complete']:
-                _say(f'[{alg}] the run did not complete: {results.get("end")}')
+                _say(f'[{alg}] the run did not complete: {table.ending(results)}')
     except BaseException:
         if worker is not None:
             worker.shutdown(wait=False, cancel_futures=True)
@@ -174,13 +174,16 @@ def demo(argv: Sequence[str]) -> int:
     from apds_ros2.agv.controllers import SPEC
     from apds_ros2.agv.machine import AgvParams
     from apds_ros2.analysis.comparison import optimal_comparison
+    from apds_ros2.delivery.machine import DsParams
     from apds_ros2.report.build import write_report
     from apds_ros2.system.offline import OfflineOptions
     optimum = args.optimum
-    if optimum == 'table' and args.controller != SPEC:
-        optimum = 'exact'     # the table was measured with the spec's controller
+    if optimum == 'table' and (args.controller != SPEC
+                               or args.direction_rule != DsParams.direction_rule):
+        optimum = 'exact'     # the table was measured with the spec's controller, DS rule
     offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
-                             agv=AgvParams(turn_clock=args.turn_clock))
+                             agv=AgvParams(turn_clock=args.turn_clock),
+                             ds=DsParams(direction_rule=args.direction_rule))
     try:
         written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
                                optimal=partial(optimal_comparison, by_alg, optimum, offline),

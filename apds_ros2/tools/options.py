@@ -14,6 +14,7 @@ from apds_ros2 import constants as c
 from apds_ros2.agv.controllers import NAMES as CONTROLLERS
 from apds_ros2.agv.controllers import SPEC
 from apds_ros2.agv.machine import TURN_CLOCKS
+from apds_ros2.delivery.machine import DIRECTION_RULES
 
 
 def command_parser(prog: str, description: str, epilog: str = '') -> argparse.ArgumentParser:
@@ -46,9 +47,19 @@ def add_agv_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_node_options(p: argparse.ArgumentParser) -> None:
-    """What a process running the APDS nodes is told: the executor and the AGV's options."""
+    """What a process running the APDS nodes is told: the executor, the AGV's options and
+    the DS's way-round rule."""
     add_executor(p)
     add_agv_options(p)
+    p.add_argument('--direction-rule', choices=DIRECTION_RULES, default=DIRECTION_RULES[0],
+                   help="the DS's way round: by the expected time, the turn-around included "
+                        f"('{DIRECTION_RULES[0]}', default), or the shorter distance "
+                        f"('{DIRECTION_RULES[1]}', the rule before; docs/scheduling.md)")
+
+
+def ds_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The DS node's parameters from ``add_node_options``' options."""
+    return {'direction_rule': args.direction_rule}
 
 
 def agv_overrides(args: argparse.Namespace) -> dict[str, Any]:
