@@ -1,5 +1,6 @@
 """The delivery service machine (apds_ros2.delivery.machine) without ROS, on a synthetic
-rectangular track: availability, pickup and departure the shorter way, arrival radius,
+rectangular track: availability, pickup and departure the quicker way (the turn-around
+counted; the shorter way under the old rule), arrival radius,
 stillness and delivery_time, /delivered re-sends and confirmation, return, kept selections."""
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ PICKUP = (100.0, 250.0)
 DOWN, UP, EAST, WEST = math.pi / 2, -math.pi / 2, 0.0, math.pi
 P = DsParams()
 R = P.arrival_radius
+SHORTER = DsParams(direction_rule=m.DirectionRule.SHORTER_WAY)
+TURN_FT = P.speed * P.turn_around_s      # 240 ft: what a turn-around (8 s) is worth at 30 ft/s
 
 
 def package(pid: int, house: int, delivery_time: float = 3.0) -> Package:
@@ -73,10 +76,10 @@ def at_station() -> DsState:
     (1, UP, Action.TURN_AROUND, CCW),
     (2, UP, Action.START, CW),             # 450 ft CW vs 1350 CCW
     (2, DOWN, Action.TURN_AROUND, CW),
-    (3, DOWN, Action.START, CCW),          # 900 ft either way: the tie goes CCW
-    (3, UP, Action.TURN_AROUND, CCW),
+    (3, DOWN, Action.START, CCW),          # 900 ft either way: the tie goes the way it faces
+    (3, UP, Action.START, CW),
 ])
-def test_selection_picks_up_and_departs_the_shorter_way(house, theta, action, direction):
+def test_selection_picks_up_and_departs_the_quicker_way(house, theta, action, direction):
     s = at_station()
     p = package(7, house)
     s, out = tick(s, 1.0, *PICKUP, theta, selection=p)
@@ -91,23 +94,27 @@ def test_selection_picks_up_and_departs_the_shorter_way(house, theta, action, di
     assert s.seq == 1
 
 
-@pytest.mark.parametrize(('x', 'y', 'theta', 'target', 'expected'), [
-    (100, 250, DOWN, (400, 427), (Action.START, CCW)),
-    (100, 250, UP, (400, 427), (Action.TURN_AROUND, CCW)),
-    (100, 250, DOWN, (400, 73), (Action.TURN_AROUND, CW)),
-    (100, 250, UP, (400, 73), (Action.START, CW)),
-    (100, 250, DOWN, (727, 250), (Action.START, CCW)),          # tie
-    (100, 250, UP, (727, 250), (Action.TURN_AROUND, CCW)),      # tie
-    (364, 400, EAST, PICKUP, (Action.TURN_AROUND, CW)),         # bottom, going CCW
-    (364, 400, WEST, PICKUP, (Action.START, CW)),
-    (400, 100, WEST, PICKUP, (Action.START, CCW)),              # top, going CCW
-    (400, 100, EAST, PICKUP, (Action.TURN_AROUND, CCW)),
-    (700, 250, UP, PICKUP, (Action.START, CCW)),                # tie from the far side
-    (700, 250, DOWN, PICKUP, (Action.TURN_AROUND, CCW)),
-    (103, 251, DOWN + 0.4, (400, 427), (Action.START, CCW)),   # off-centre, skewed heading
+TIE_TURN, TIE_START = (Action.TURN_AROUND, CCW), (Action.START, CW)
+
+
+@pytest.mark.parametrize(('x', 'y', 'theta', 'target', 'shorter', 'quicker'), [
+    (100, 250, DOWN, (400, 427), (Action.START, CCW), (Action.START, CCW)),
+    (100, 250, UP, (400, 427), (Action.TURN_AROUND, CCW), (Action.TURN_AROUND, CCW)),
+    (100, 250, DOWN, (400, 73), (Action.TURN_AROUND, CW), (Action.TURN_AROUND, CW)),
+    (100, 250, UP, (400, 73), (Action.START, CW), (Action.START, CW)),
+    (100, 250, DOWN, (727, 250), (Action.START, CCW), (Action.START, CCW)),   # tie
+    (100, 250, UP, (727, 250), TIE_TURN, TIE_START),     # tie: CCW, or the way it faces
+    (364, 400, EAST, PICKUP, (Action.TURN_AROUND, CW), (Action.TURN_AROUND, CW)),  # bottom
+    (364, 400, WEST, PICKUP, (Action.START, CW), (Action.START, CW)),
+    (400, 100, WEST, PICKUP, (Action.START, CCW), (Action.START, CCW)),       # top, CCW
+    (400, 100, EAST, PICKUP, (Action.TURN_AROUND, CCW), (Action.TURN_AROUND, CCW)),
+    (700, 250, UP, PICKUP, (Action.START, CCW), (Action.START, CCW)),  # tie, far side
+    (700, 250, DOWN, PICKUP, TIE_TURN, TIE_START),
+    (103, 251, DOWN + 0.4, (400, 427), (Action.START, CCW), (Action.START, CCW)),  # skewed
 ])
-def test_plan(x, y, theta, target, expected):
-    assert m.plan(TRACK, x, y, theta, *target) == expected
+def test_plan(x, y, theta, target, shorter, quicker):
+    assert m.plan(TRACK, x, y, theta, *target, SHORTER) == shorter
+    assert m.plan(TRACK, x, y, theta, *target, P) == quicker
 
 
 def test_plan_follows_the_shorter_direction_round_the_whole_track():
@@ -115,10 +122,36 @@ def test_plan_follows_the_shorter_direction_round_the_whole_track():
     for k in range(1, 36):
         s_to = (TRACK.pickup.s + 50.0 * k) % TRACK.length
         tx, ty = TRACK.point_at(s_to)
-        action, direction = m.plan(TRACK, *PICKUP, DOWN, tx, ty)
+        action, direction = m.plan(TRACK, *PICKUP, DOWN, tx, ty, SHORTER)
         expected = CCW if 50.0 * k <= TRACK.length / 2 else CW
         assert direction == expected, k
         assert action is (Action.START if expected == CCW else Action.TURN_AROUND), k
+
+
+def test_plan_turns_around_only_when_that_saves_more_than_the_turn_around_costs():
+    # Facing CCW: the CW way costs its distance plus 8 s (240 ft at 30 ft/s), so the AGV
+    # turns around only for targets more than (length + 240) / 2 = 1020 ft ahead.
+    assert TURN_FT == pytest.approx(240.0)
+    for k in range(1, 36):
+        ahead = 50.0 * k
+        tx, ty = TRACK.point_at((TRACK.pickup.s + ahead) % TRACK.length)
+        expected = CW if ahead > (TRACK.length + TURN_FT) / 2 else CCW
+        action, direction = m.plan(TRACK, *PICKUP, DOWN, tx, ty, P)
+        assert direction == expected, ahead
+        assert action is (Action.START if expected == CCW else Action.TURN_AROUND), ahead
+    # A turn-around dearer than the whole lap (80 s: 2400 ft) is never worth it.
+    slow = DsParams(turn_around_rate=math.pi / 80)
+    for k in range(1, 36):
+        tx, ty = TRACK.point_at((TRACK.pickup.s + 50.0 * k) % TRACK.length)
+        assert m.plan(TRACK, *PICKUP, DOWN, tx, ty, slow) == (Action.START, CCW), k
+
+
+@pytest.mark.parametrize(('field', 'value'), [
+    ('direction_rule', 'shortest'), ('speed', 0.0), ('turn_around_rate', -1.0),
+    ('turn_around_rate', math.inf)])
+def test_params_refuse_a_bad_rule_speed_or_rate(field, value):
+    with pytest.raises(ValueError, match=field):
+        DsParams(**{field: value})
 
 
 # --- to_house ------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ import pytest
 from kit.synthetic import HOUSES, PICKUP, course_like_track
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs import judge as j
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.random_requests import RandomRequests
 from apds_ros2.ecs.scenario import ScenarioRunner, parse_scenario
@@ -320,6 +321,60 @@ def test_off_track_events_and_time_beyond():
     # samples beyond the 8.5 ft half-width: t = 0.09 ... 0.51, 43 substeps of 0.01 s
     assert world.time_beyond_half_width == pytest.approx(0.43, abs=1e-9)
     assert [round(row[4], 9) for row in world.trace] == [0, 10, 20, 30, 20, 10, 0]
+
+
+def test_lost_beyond_the_reach_of_every_place_ends_the_run():
+    # The synthetic track's places sit on its centreline: the reach is the arrival radius.
+    assert j.reach_limit(TRACK, c.ARRIVAL_RADIUS_FT) == pytest.approx(45.0)
+    world = make_world(pose=(PICKUP[0], PICKUP[1], math.pi / 2))
+    assert world.judge.lost_limit == pytest.approx(45.0)
+    runner = ScenarioRunner(parse_scenario({'end': {'max_time': 100},
+                                            'requests': [{'at': 0, 'delivery_time': 1,
+                                                          'house': 1, 'deadline': 50}]}), world)
+    runner.apply_due(0.0)
+    world.set_velocity(vx=-100.0)                # straight off the outer side, 10 ft per step
+    run(world, 4)                                # |e| = 40 ft: off the track, not lost
+    assert world.lost is None and runner.ended(0.4) is None
+    run(world, 1, start_step=4)                  # 50 ft: beyond the 45 ft reach
+    assert world.lost == {'time': pytest.approx(0.46), 'e': pytest.approx(-46.0)}
+    assert kinds(world)[-2:] == [w.OFF_TRACK, w.LOST]
+    assert 'lost limit 45.0 ft' in world.events[-1].reason
+    assert runner.ended(0.5) == w.LOST
+    world.set_velocity(vx=100.0)                 # back on the road: lost is the run's verdict
+    run(world, 5, start_step=5)
+    r = world.results()
+    assert r['lost']['time'] == pytest.approx(0.46) and not r['complete']
+    assert r['displacement']['lost_limit'] == pytest.approx(45.0)
+    assert [e.kind for e in world.events].count(w.LOST) == 1
+    assert runner.ended(1.0) == w.LOST
+
+
+def test_lost_limit_given_or_refused():
+    assert make_world(lost_limit=100.0).judge.lost_limit == 100.0
+    with pytest.raises(ValueError, match='lost_limit'):
+        make_world(lost_limit=0.0)
+
+
+def test_turn_arounds_are_counted_once_per_half_turn_in_place():
+    world = make_world()
+    world.set_velocity(omega=math.pi / 8)        # the AGV's turn-around: pi in 8 s
+    run(world, 80)
+    assert world.judge.turn_arounds == 1
+    world.set_velocity(vx=30.0, omega=0.0)       # drive on: the next spin is another
+    run(world, 1, start_step=80)
+    world.set_velocity(vx=0.0, omega=-math.pi / 8)
+    run(world, 160, start_step=81)               # a whole turn in place: still one interval
+    assert world.judge.turn_arounds == 2
+    world.set_velocity(vx=1.0, omega=0.0)
+    run(world, 1, start_step=241)
+    world.set_velocity(vx=0.0, omega=1.0)        # 1 rad: under a quarter turn, not counted
+    run(world, 10, start_step=242)
+    world.set_velocity(omega=0.0)
+    run(world, 1, start_step=252)
+    assert world.results()['turn_arounds'] == 2
+    world.set_velocity(omega=1.0)                # a sliver, stopped, then more: new interval
+    run(world, 10, start_step=253)
+    assert world.judge.turn_arounds == 2
 
 
 def test_metrics_on_a_hand_made_record():

@@ -62,7 +62,7 @@ def by_arrival(packages: list[dict]) -> list[dict]:
 def test_every_file_is_written(demo):
     out, status, printed = demo
     assert status == 0, printed
-    names = ['results.json', 'table.md', 'table.csv', 'report.md', 'graph.json',
+    names = ['results.json', 'timing.json', 'table.md', 'table.csv', 'report.md', 'graph.json',
              'diagram.svg', *PICTURES, *(f'sim-{a}.json' for a in ALGORITHMS)]
     for name in names:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
@@ -120,6 +120,9 @@ def test_tables_match_the_records(demo):
         r = sim(out, alg)
         assert (f'{alg}: max lateness {r["max_lateness"]:.1f} s, '
                 f'makespan {r["makespan"]:.1f} s') in printed
+        # Beside the table: how the judge says the run ended, and its turn-arounds.
+        assert (f'{r["turn_arounds"]} turn-arounds; end: all delivered at '
+                f'{r["end"]["time"]:.1f} s') in printed
     latest = max(sim(out, alg)['latest_drop_off'] for alg in ALGORITHMS)
     assert f'latest drop-off: {latest:.1f} s' in printed
 
@@ -253,9 +256,51 @@ def test_the_report_renders_the_optimum_it_is_given(demo, tmp_path):
     write_report(tmp_path / 'a', by_alg, plots=False, optimal=optimum)
     assert calls == [1]
     assert json.loads((tmp_path / 'a' / 'results.json').read_text())['optimal'] == given
+    # A wall-clock figure goes to timing.json, never into results.json.
+    given = {**given, 'timing': {'search_seconds': 12.5}}
+    write_report(tmp_path / 'c', by_alg, plots=False, optimal=given)
+    assert json.loads((tmp_path / 'c' / 'results.json').read_text())['optimal'] == {
+        'model': 'given', 'note': 'not computed here'}
+    assert json.loads((tmp_path / 'c' / 'timing.json').read_text()) == {
+        'optimal': {'search_seconds': 12.5}, 'run_wall_seconds': {'FCFS': 1.0, 'EDF': 1.0}}
     assert '| note | not computed here |' in (tmp_path / 'a' / 'report.md').read_text()
     write_report(tmp_path / 'b', by_alg, plots=False, optimal=None)
     assert 'optimal' not in json.loads((tmp_path / 'b' / 'results.json').read_text())
     assert 'Not computed' in (tmp_path / 'b' / 'report.md').read_text()
     # The tables are the runs' whatever the optimum.
     assert (tmp_path / 'a' / 'table.md').read_text() == (out / 'table.md').read_text()
+
+
+def test_a_second_demo_writes_the_same_results_byte_for_byte(demo, tmp_path):
+    """Lockstep: results.json and the simulator's records are the same bytes run after run
+    (the optimum's search time and the runs' wall times are in timing.json)."""
+    out, _, _ = demo
+    again = tmp_path / 'again'
+    with contextlib.redirect_stdout(io.StringIO()):
+        status = cli.demo(['--scenario', str(out.parent / 'three.yaml'), '--out', str(again),
+                           '--no-plots'])
+    assert status == 0
+    for name in ('results.json', *(f'sim-{a}.json' for a in ALGORITHMS)):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
+    assert 'seconds' not in (out / 'results.json').read_text()
+    assert 'search_seconds' in json.loads((out / 'timing.json').read_text())['optimal']
+
+
+def test_demo_under_the_run_clock_ends_each_run_lost(tmp_path):
+    """``./apds demo --turn-clock run``: the judge declares the AGV lost in each run, the
+    simulator's results say so, and the demo prints it beside the table (exit status 1)."""
+    out = tmp_path / 'lost'
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        status = cli.demo(['--turn-clock', 'run', '--out', str(out), '--no-plots'])
+    text = printed.getvalue()
+    assert status == 1, text
+    results = json.loads((out / 'results.json').read_text())
+    for alg in ALGORITHMS:
+        r = sim(out, alg)
+        assert r['end']['reason'] == 'lost' and not r['complete']
+        assert abs(r['lost']['e']) > r['displacement']['lost_limit']
+        assert results[alg]['end'] == r['end']
+        assert f'[{alg}] the run did not complete: lost at {r["end"]["time"]:.1f} s' in text
+        assert f'turn-arounds; end: lost at {r["end"]["time"]:.1f} s' in text
+    assert 'optimal' not in results        # no optimum for workloads not delivered

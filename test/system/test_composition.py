@@ -98,3 +98,42 @@ def test_a_copy_runs_on_as_the_original():
     assert twin.world is not comp.world and twin.track is comp.track
     assert results_json(twin.run()) == results_json(comp.run())
     assert comp.selections == twin.selections and comp.commands == twin.commands
+
+
+# --- the judge and the DS's way round on Table 1 -------------------------------------------
+@pytest.mark.parametrize('algorithm', c.ALGORITHMS)
+def test_table1_under_the_run_clock_ends_lost_and_under_the_state_clock_completes(algorithm):
+    from apds_ros2.agv.machine import AgvParams
+    lost = Composition(OfflineOptions(algorithm=algorithm,
+                                      agv=AgvParams(turn_clock='run'))).run()
+    assert lost['end']['reason'] == 'lost' and not lost['complete']
+    # The first excursion of the run clock's 153 ft turns: past the 49.4 ft reach at 15.8 s.
+    assert lost['lost']['time'] == pytest.approx(15.78)
+    assert lost['end']['time'] == pytest.approx(15.8)
+    assert abs(lost['lost']['e']) > lost['displacement']['lost_limit'] == pytest.approx(
+        49.445, abs=1e-3)
+    done = Composition(OfflineOptions(algorithm=algorithm)).run()
+    assert done['end']['reason'] == 'all delivered' and done['complete']
+    assert done['lost'] is None
+    assert done['displacement']['max_abs'] < done['displacement']['lost_limit']
+
+
+# (direction rule, algorithm) -> (max lateness, makespan, turn-arounds), spec controller:
+# docs/scheduling.md's Table 1 under both rules.
+TABLE1 = {
+    ('expected_time', c.FCFS): (-69.2, 613.8, 9), ('expected_time', c.EDF): (-103.5, 632.2, 7),
+    ('shorter_way', c.FCFS): (-69.2, 654.1, 12), ('shorter_way', c.EDF): (-103.5, 635.7, 10),
+}
+
+
+@pytest.mark.parametrize(('rule', 'algorithm'), list(TABLE1))
+def test_table1_under_each_direction_rule(rule, algorithm):
+    from apds_ros2.delivery.machine import DsParams
+    comp = Composition(OfflineOptions(algorithm=algorithm, ds=DsParams(direction_rule=rule)))
+    r = comp.run()
+    assert r['complete']
+    assert (round(r['max_lateness'], 1), round(r['makespan'], 1), r['turn_arounds']) == \
+        TABLE1[(rule, algorithm)]
+    # The judge's count (half turns in place) is the DS's turn_around commands.
+    assert sum(action == 'turn_around' for _, action, _, _ in comp.commands) == \
+        r['turn_arounds']
