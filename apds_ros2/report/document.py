@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from apds_ros2.delivery.machine import DsParams
 from apds_ros2.report import table
 
 
@@ -111,6 +112,32 @@ def _image(lines: list[str], out: Path, name: str, caption: str) -> None:
         lines += [f'![{caption}]({name})', '', f'*{caption}* ([{name}]({name}))', '']
 
 
+def makespan_source(by_algorithm: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Where the makespans' difference comes from: the turn-arounds each run made (the
+    judge's count) at what one costs, and what is left, the order's own share."""
+    runs = sorted(((r['makespan'], alg, r) for alg, r in by_algorithm.items()
+                   if r.get('complete') and r.get('turn_arounds') is not None),
+                  key=lambda run: run[0])
+    if len(runs) < 2:
+        return []
+    (_, short, rs), (_, long_, rl) = runs[0], runs[-1]
+    cost = DsParams().turn_around_s
+    advantage = rl['makespan'] - rs['makespan']
+    fewer = rl['turn_arounds'] - rs['turn_arounds']
+    turns = fewer * cost
+    made = f'{fewer} fewer' if fewer >= 0 else f'{-fewer} more'
+    return ['## Where the makespan difference comes from', '',
+            f'{short}: makespan {_num(rs["makespan"])} s with {rs["turn_arounds"]} '
+            f'turn-arounds; {long_}: {_num(rl["makespan"])} s with {rl["turn_arounds"]} '
+            '(the judge counts every half turn in place). A turn-around keeps the AGV '
+            f'{cost:.1f} s on the spot (half a turn at the DS\'s turn-around rate, pi/8 '
+            f'rad/s). {short} is {_num(advantage)} s the shorter and made {made} '
+            f'turn-arounds: {_num(turns)} s of the difference are turn-arounds, '
+            f'{_num(advantage - turns)} s the order itself (the legs\' lengths and the poses '
+            'they start from). docs/scheduling.md replays Table 1 with instant turn-arounds '
+            'and under the old shorter-way rule.', '']
+
+
 def report_markdown(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
                     optimal: Mapping[str, Any] | None, files: Sequence[Path]) -> str:
     """report.md: Table 1 filled in, the two metrics per algorithm, and every picture."""
@@ -143,6 +170,7 @@ def report_markdown(out: Path, by_algorithm: Mapping[str, Mapping[str, Any]],
     lines += ['', 'Makespan (total completion time) is measured from the earliest arrival to '
               'the latest drop-off; maximum lateness is the largest drop-off − deadline over '
               'the packages.', '']
+    lines += makespan_source(by_algorithm)
     lines += ['## The optimum', '']
     if optimal is None:
         lines += ['Not computed: `apds_ros2.analysis.optimal.compare` is not available '

@@ -14,6 +14,7 @@ from apds_ros2 import constants as c
 from apds_ros2.analysis import calibration as cal
 from apds_ros2.analysis import optimal as op
 from apds_ros2.analysis import service as sv
+from apds_ros2.delivery.machine import DsParams
 from apds_ros2.ecs.world import results_json
 from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import SsInputs
@@ -67,16 +68,17 @@ def test_composition_reproduces_run_offline(table1, table1_compositions):
 
 
 @pytest.mark.system
-def test_leg_records_show_the_one_step_links_and_the_calibrated_directions(
+def test_leg_records_show_the_one_step_links_and_the_ds_rule_s_directions(
         table1_compositions):
+    direction, back = sv.rule_directions()
     for comp in table1_compositions.values():
         records = cal.leg_records(comp)
         assert len(records) == 8
         for r in records:
             assert r.pickup_lag == 0.0          # pickup = max(avail + 0.2, arrival + 0.1)
-            assert r.way == sv.CALIBRATED_DIRECTION[(r.side, r.house)]
+            assert r.way == direction[(r.side, r.house)]
             if r.back is not None:
-                assert r.back_way == sv.CALIBRATED_RETURN[(r.way, r.house)]
+                assert r.back_way == back[(r.way, r.house)]
         assert records[0].side == sv.START and records[0].waited is False
 
 
@@ -186,12 +188,21 @@ def test_table_model_reproduces_table1_within_its_tolerance(table1):
 @pytest.mark.unit
 def test_table_model_knows_the_ways_round():
     m = sv.calibrated_model()
-    # The AGV goes back the way it came from house 1 (nearly opposite the station) and from
-    # houses 2 and 3 leaves on the side of the station it came back to.
+    # Houses 2 and 3 are near the station: to them and back always the shorter way, turning
+    # around where need be. House 1 is nearly opposite the station: the AGV goes on the way
+    # it faces, to it and back (a turn-around costs more than the ~76 ft it would save).
     assert m.direction[(sv.START, 2)] == CCW and m.direction[(sv.START, 3)] == CW
     assert m.return_direction[(CCW, 2)] == CW and m.return_direction[(CW, 3)] == CCW
-    assert m.direction[(CCW, 1)] == CW and m.return_direction[(CW, 1)] == CCW
-    assert m.direction[(CW, 1)] == CCW and m.return_direction[(CCW, 1)] == CW
+    for side in (CCW, CW):
+        assert m.direction[(side, 2)] == CCW and m.direction[(side, 3)] == CW
+        assert m.direction[(side, 1)] == side and m.return_direction[(side, 1)] == side
+    assert m.direction[(sv.START, 1)] == CCW      # the start heading is CCW
+    # The old rule takes the shorter way by distance alone: from where the AGV stops, 45 ft
+    # short of the station or the house, that is always behind it for house 1.
+    old, old_back = sv.rule_directions(DsParams(direction_rule='shorter_way'))
+    for side in (CCW, CW):
+        assert old[(side, 1)] == -side and old_back[(side, 1)] == -side
+    assert old[(sv.START, 1)] == CW
 
 
 # --- branch and bound -----------------------------------------------------------------------

@@ -131,7 +131,7 @@ def test_plan_follows_the_shorter_direction_round_the_whole_track():
 def test_plan_turns_around_only_when_that_saves_more_than_the_turn_around_costs():
     # Facing CCW: the CW way costs its distance plus 8 s (240 ft at 30 ft/s), so the AGV
     # turns around only for targets more than (length + 240) / 2 = 1020 ft ahead.
-    assert TURN_FT == pytest.approx(240.0)
+    assert round(TURN_FT, 9) == 240.0
     for k in range(1, 36):
         ahead = 50.0 * k
         tx, ty = TRACK.point_at((TRACK.pickup.s + ahead) % TRACK.length)
