@@ -289,11 +289,11 @@ def stop_s(track: Track, place: Place, coming: int,
            radius: float = c.ARRIVAL_RADIUS_FT) -> float:
     """Arc length where an AGV coming ``coming`` (CCW/CW) along the centreline first has
     ``place`` within ``radius`` (the DS stops there), to a foot."""
-    for back in range(int(radius) + 1):
+    for back in range(1, int(track.length / 2)):
         x, y = track.point_at(place.s - coming * back)
         if math.hypot(x - place.x, y - place.y) > radius:
             return (place.s - coming * (back - 1)) % track.length
-    return place.s
+    raise ValueError(f'{place.name}: the centreline never leaves its {radius:g} ft circle')
 
 
 def rule_directions(params: ds.DsParams | None = None, track: Track | None = None
