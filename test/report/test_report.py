@@ -304,3 +304,22 @@ def test_demo_under_the_run_clock_ends_each_run_lost(tmp_path):
         assert f'[{alg}] the run did not complete: lost at {r["end"]["time"]:.1f} s' in text
         assert f'turn-arounds; end: lost at {r["end"]["time"]:.1f} s' in text
     assert 'optimal' not in results        # no optimum for workloads not delivered
+
+
+def test_the_report_says_where_the_makespan_difference_comes_from():
+    """report.md's arithmetic: the difference of the makespans, the turn-arounds' share at
+    8 s each, and the order's share (Table 1 under the old rule: EDF 18.4 s the shorter,
+    two fewer turn-arounds, 2.4 s of order)."""
+    from apds_ros2.report.document import makespan_source
+    runs = {'FCFS': {'complete': True, 'makespan': 654.1, 'turn_arounds': 12},
+            'EDF': {'complete': True, 'makespan': 635.7, 'turn_arounds': 10}}
+    text = ' '.join(makespan_source(runs))
+    assert 'EDF is 18.4 s the shorter and made 2 fewer turn-arounds' in text
+    assert '16.0 s of the difference are turn-arounds, 2.4 s the order itself' in text
+    runs['EDF'] = {'complete': True, 'makespan': 632.2, 'turn_arounds': 7}
+    runs['FCFS'] = {'complete': True, 'makespan': 613.8, 'turn_arounds': 9}
+    text = ' '.join(makespan_source(runs))
+    assert 'FCFS is 18.4 s the shorter and made 2 more turn-arounds' in text
+    assert '-16.0 s of the difference are turn-arounds, 34.4 s the order itself' in text
+    runs['EDF']['complete'] = False          # an unfinished run has no makespan to explain
+    assert makespan_source(runs) == []
