@@ -12,6 +12,8 @@ ecs_sim:
     physics_substeps: 10      # integration substeps per control step
     request_period: 1.0       # sim seconds between periodic /request messages
     off_track_limit: 20.0     # ft, |e| beyond it is an off-track event (2 * epsilon_2)
+    lost_limit: 0.0           # ft, |e| beyond it: lost, the run ends; 0 = out of reach of
+                              # every place (docs/simulator.md: 49.4 ft on the course track)
     lockstep_participants: [agv, ss_fcfs, ss_edf, ds, apds_lifecycle_manager]
     lockstep_ack_timeout: 10.0  # wall seconds before a silent member is dropped
     results_file: ''          # '' = write none

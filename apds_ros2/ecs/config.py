@@ -23,6 +23,7 @@ DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.
 # end, would not fit in memory, or would drive the world's numbers to infinity.
 _BOUNDS = {'step': (1e-3, 60.0), 'real_time_factor': (1e-3, 1e3), 'physics_substeps': (1, 1000),
            'request_period': (1e-3, MAX_TIME_S), 'off_track_limit': (1e-3, 1e6),
+           'lost_limit': (0.0, 1e6),
            'lockstep_ack_timeout': (1e-3, 3600.0)}
 MAX_TEXT_CHARS = 1024          # a string parameter (a path, a name)
 _NODE_NAME = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*')
@@ -41,6 +42,9 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('request_period', 1.0, 'Simulation seconds between periodic /request publications.'),
     ('off_track_limit', DEFAULT_OFF_TRACK_LIMIT_FT,
      'ft: |e| beyond this is an off-track event (default 2*epsilon_2).'),
+    ('lost_limit', 0.0,
+     'ft: |e| beyond this and the AGV is lost, the run ends; 0 = out of reach of every place '
+     '(the arrival radius + the farthest labelled point from the centreline).'),
     ('lockstep_participants', list(DEFAULT_PARTICIPANTS),
      'lockstep mode: the nodes that must join before step 0.'),
     ('lockstep_ack_timeout', 10.0,
@@ -66,6 +70,7 @@ class SimConfig:
     physics_substeps: int
     request_period: float
     off_track_limit: float
+    lost_limit: float
     lockstep_participants: tuple[str, ...]
     lockstep_ack_timeout: float
     results_file: str
@@ -92,6 +97,9 @@ def validate(values: dict[str, Any]) -> SimConfig:
         x = v[name]
         if not (isinstance(x, (int, float)) and math.isfinite(x) and x > 0):
             _fail(name, f'must be a finite number > 0, got {x!r}')
+    x = v['lost_limit']
+    if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= 0):
+        _fail('lost_limit', f'must be a finite number >= 0 (0: derived), got {x!r}')
     if not (isinstance(v['physics_substeps'], int) and v['physics_substeps'] >= 1):
         _fail('physics_substeps', f"must be an integer >= 1, got {v['physics_substeps']!r}")
     participants = tuple(v['lockstep_participants'])

@@ -75,7 +75,7 @@ class EcsSimNode(Node):
         track, scenario = load_inputs(cfg)
         self.world = w.World(track, algorithm=cfg.algorithm or scenario.algorithm,
                              substeps=cfg.physics_substeps, off_track_limit=cfg.off_track_limit,
-                             pose=scenario.start)
+                             lost_limit=cfg.lost_limit or None, pose=scenario.start)
         self.runner = ScenarioRunner(scenario, self.world)
         self._buttons = RandomRequests(track.houses, cfg.seed)
         self.finished = False

@@ -53,6 +53,7 @@ class OfflineOptions:
     substeps: int = 10
     request_period: float = 1.0
     off_track_limit: float = 20.0
+    lost_limit: float = 0.0            # 0 = derived from the track (ecs/judge.py)
 
 
 def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
@@ -88,7 +89,7 @@ class Composition:
         check_against_track(self.scenario, self.track)
         self.world = world(self.track, algorithm=o.algorithm or self.scenario.algorithm,
                            substeps=o.substeps, off_track_limit=o.off_track_limit,
-                           pose=self.scenario.start)
+                           lost_limit=o.lost_limit or None, pose=self.scenario.start)
         self.runner = ScenarioRunner(self.scenario, self.world)
         self.request_every = max(1, round(o.request_period / o.step))
         self.machines = {alg: scheduler(alg) for alg in c.ALGORITHMS}

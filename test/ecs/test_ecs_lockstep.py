@@ -104,8 +104,11 @@ def ros(context, spinning, tmp_path):
         def sim(scenario: str, participants=(DRIVER,), **params) -> EcsSimNode:
             path = tmp_path / f'scenario{len(nodes)}.yaml'
             path.write_text(scenario)
+            # The scripts teleport the AGV across the loop and drive circles off the road
+            # to test the rules: the judge's lost rule is tested on its own (lost_limit 0).
             values = {'mode': 'lockstep', 'track_file': track, 'scenario_file': str(path),
-                      'lockstep_participants': list(participants), **params}
+                      'lockstep_participants': list(participants), 'lost_limit': 1e6,
+                      **params}
             return Ros.add(EcsSimNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in values.items()]))
 
@@ -248,6 +251,19 @@ def test_delivered_accepted_after_delivery_time(ros):
     assert record['dropped_off'] == pytest.approx(1.1)
     assert record['lateness'] == pytest.approx(1.1 - 100)
     assert driver.queues[-1].packages == []               # it left the queue
+
+
+def test_the_judge_ends_the_run_lost_off_the_road(ros):
+    # Straight off the outer side at 100 ft/s: |e| passes the synthetic track's 45 ft reach
+    # at t = 0.46 s (the places sit on its centreline), and the run ends at the next step.
+    sim, driver = run(ros, scenario([(0, 1, 1, 100)], max_time=3.0),
+                      lambda d, k, t: velocity(-100.0, 0.0) if k == 0 else [], lost_limit=0.0)
+    r = sim.results()
+    assert r['end'] == {'reason': 'lost', 'time': pytest.approx(0.5)}
+    assert r['lost'] == {'time': pytest.approx(0.46), 'e': pytest.approx(-46.0)}
+    assert r['steps'] == 6 and not r['complete']
+    [ev] = [e for e in driver.of_kind(SimEvent.KIND_OFF_TRACK) if 'lost' in e.reason]
+    assert ev.time == pytest.approx(0.46)
 
 
 # --- kinematics, determinism --------------------------------------------------------------------
