@@ -38,6 +38,10 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
+def _secs(value: Any) -> str:
+    return '-' if value is None else f'{_fmt(value)} s'
+
+
 def summary(by_algorithm: Mapping[str, Results]) -> list[tuple[str, Any, Any, Any]]:
     """(algorithm, max lateness, makespan, latest drop-off) per algorithm."""
     return [(alg, r['max_lateness'], r['makespan'], r['latest_drop_off'])
@@ -102,7 +106,7 @@ def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None =
     lines.append('')
     for alg, lateness, makespan, latest in summary(by_algorithm):
         r = by_algorithm[alg]
-        lines.append(f'{alg:>5}: max lateness {_fmt(lateness)} s, makespan {_fmt(makespan)} s '
-                     f'(latest drop-off {_fmt(latest)} s), {_fmt(r.get("turn_arounds"))} '
+        lines.append(f'{alg:>5}: max lateness {_secs(lateness)}, makespan {_secs(makespan)} '
+                     f'(latest drop-off {_secs(latest)}), {_fmt(r.get("turn_arounds"))} '
                      f'turn-arounds; end: {ending(r)}')
     return '\n'.join(lines) + '\n'
