@@ -18,6 +18,7 @@ from apds_ros2.tools.options import (
     add_node_options,
     agv_overrides,
     command_parser,
+    ds_overrides,
     exit_guarded,
     non_negative,
     positive,
@@ -71,7 +72,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds bridge') -> int:
 
     options = RunOptions(mode='realtime', with_sim=False, executor=args.executor,
                          timeout=float('inf'), algorithm=args.algorithm,
-                         agv_overrides=agv_overrides(args))
+                         agv_overrides=agv_overrides(args), ds_overrides=ds_overrides(args))
     context = Context()
     rclpy.init(args=[prog, *options.ros_args()], context=context)
     system: Any = None

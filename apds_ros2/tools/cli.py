@@ -21,6 +21,7 @@ from apds_ros2.tools.options import (
     agv_overrides,
     check_simulator,
     command_parser,
+    ds_overrides,
     guarded,
     output_folder,
     positive,
@@ -92,7 +93,7 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
     options = RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                          algorithm=algorithm, results_file=results_file,
                          executor=args.executor, agv_overrides=agv_overrides(args),
-                         sim_overrides={'seed': args.seed})
+                         ds_overrides=ds_overrides(args), sim_overrides={'seed': args.seed})
     if check:
         check_simulator(d.parameters(d.SIM, options), {'results_file': results_option})
     return options
@@ -184,7 +185,7 @@ def demo(argv: Sequence[str]) -> int:
                  f'sim {results["time"]:.1f} s in {wall:.1f} s wall '
                  f'({results["time"] / max(wall, 1e-9):.0f}x real time)')
             if not results['complete']:
-                _say(f'[{alg}] the run did not complete: {results.get("end")}')
+                _say(f'[{alg}] the run did not complete: {table.ending(results)}')
     except BaseException:
         if worker is not None:
             worker.shutdown(wait=False, cancel_futures=True)
@@ -199,13 +200,16 @@ def demo(argv: Sequence[str]) -> int:
     from apds_ros2.agv.controllers import SPEC
     from apds_ros2.agv.machine import AgvParams
     from apds_ros2.analysis.comparison import optimal_comparison
+    from apds_ros2.delivery.machine import DsParams
     from apds_ros2.report.build import write_report
     from apds_ros2.system.offline import OfflineOptions
     optimum = args.optimum
-    if optimum == 'table' and args.controller != SPEC:
-        optimum = 'exact'     # the table was measured with the spec's controller
+    if optimum == 'table' and (args.controller != SPEC
+                               or args.direction_rule != DsParams.direction_rule):
+        optimum = 'exact'     # the table was measured with the spec's controller, DS rule
     offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
-                             agv=AgvParams(turn_clock=args.turn_clock))
+                             agv=AgvParams(turn_clock=args.turn_clock),
+                             ds=DsParams(direction_rule=args.direction_rule))
     try:
         written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
                                optimal=partial(optimal_comparison, by_alg, optimum, offline),

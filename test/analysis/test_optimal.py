@@ -14,6 +14,7 @@ from apds_ros2 import constants as c
 from apds_ros2.analysis import calibration as cal
 from apds_ros2.analysis import optimal as op
 from apds_ros2.analysis import service as sv
+from apds_ros2.delivery.machine import DsParams
 from apds_ros2.ecs.world import results_json
 from apds_ros2.package import Package
 from apds_ros2.scheduler.machine import SsInputs
@@ -22,9 +23,11 @@ from apds_ros2.system.offline import OfflineOptions, results_equal, run_offline
 from apds_ros2.track.geometry import CCW, CW
 
 # docs/scheduling.md: the exact model reproduces every simulated drop-off of Table 1 to the
-# tick; the table model within 15 s (its legs scatter by a few seconds each, and add up).
+# tick; the table model's largest residuals are what docs/scheduling.md states (its legs
+# scatter by several seconds each and add up: FCFS's fourth leg came back from house 1 in
+# 57.0 s against the calibration's mean of 75.1 s, sd 8.8 s).
 POSE_TOLERANCE_S = 0.2
-TABLE_TOLERANCE_S = 15.0
+TABLE_RESIDUAL_S = {c.FCFS: 28.0, c.EDF: 8.5}
 
 
 @pytest.fixture(scope='module')
@@ -67,16 +70,17 @@ def test_composition_reproduces_run_offline(table1, table1_compositions):
 
 
 @pytest.mark.system
-def test_leg_records_show_the_one_step_links_and_the_calibrated_directions(
+def test_leg_records_show_the_one_step_links_and_the_ds_rule_s_directions(
         table1_compositions):
+    direction, back = sv.rule_directions()
     for comp in table1_compositions.values():
         records = cal.leg_records(comp)
         assert len(records) == 8
         for r in records:
             assert r.pickup_lag == 0.0          # pickup = max(avail + 0.2, arrival + 0.1)
-            assert r.way == sv.CALIBRATED_DIRECTION[(r.side, r.house)]
+            assert r.way == direction[(r.side, r.house)]
             if r.back is not None:
-                assert r.back_way == sv.CALIBRATED_RETURN[(r.way, r.house)]
+                assert r.back_way == back[(r.way, r.house)]
         assert records[0].side == sv.START and records[0].waited is False
 
 
@@ -175,23 +179,32 @@ def test_the_trackers_optimum_is_computed_and_replayed_with_the_tracker():
 
 
 @pytest.mark.system
-def test_table_model_reproduces_table1_within_its_tolerance(table1):
+def test_table_model_reproduces_table1_to_its_stated_residuals(table1):
     model = sv.calibrated_model()
     for alg in c.ALGORITHMS:
         r = sv.residuals(model, table1[alg])
-        assert r['max_abs_drop_residual'] <= TABLE_TOLERANCE_S, (alg, r)
+        assert round(r['max_abs_drop_residual'], 1) == TABLE_RESIDUAL_S[alg], (alg, r)
         assert r['packages'][0]['drop_residual'] == 0.0   # the first leg, from the start pose
 
 
 @pytest.mark.unit
 def test_table_model_knows_the_ways_round():
     m = sv.calibrated_model()
-    # The AGV goes back the way it came from house 1 (nearly opposite the station) and from
-    # houses 2 and 3 leaves on the side of the station it came back to.
+    # Houses 2 and 3 are near the station: to them and back always the shorter way, turning
+    # around where need be. House 1 is nearly opposite the station: the AGV goes on the way
+    # it faces, to it and back (a turn-around costs more than the ~76 ft it would save).
     assert m.direction[(sv.START, 2)] == CCW and m.direction[(sv.START, 3)] == CW
     assert m.return_direction[(CCW, 2)] == CW and m.return_direction[(CW, 3)] == CCW
-    assert m.direction[(CCW, 1)] == CW and m.return_direction[(CW, 1)] == CCW
-    assert m.direction[(CW, 1)] == CCW and m.return_direction[(CCW, 1)] == CW
+    for side in (CCW, CW):
+        assert m.direction[(side, 2)] == CCW and m.direction[(side, 3)] == CW
+        assert m.direction[(side, 1)] == side and m.return_direction[(side, 1)] == side
+    assert m.direction[(sv.START, 1)] == CCW      # the start heading is CCW
+    # The old rule takes the shorter way by distance alone: from where the AGV stops, 45 ft
+    # short of the station or the house, that is always behind it for house 1.
+    old, old_back = sv.rule_directions(DsParams(direction_rule='shorter_way'))
+    for side in (CCW, CW):
+        assert old[(side, 1)] == -side and old_back[(side, 1)] == -side
+    assert old[(sv.START, 1)] == CW
 
 
 # --- branch and bound -----------------------------------------------------------------------
