@@ -35,6 +35,7 @@ class ApdsLifecycleNode(LifecycleNode):
         self._join_settle = declare(self, *JOIN_SETTLE_PARAMETER, low=0.0)
         self._gate: LockstepParticipant | None = None
         self._pubs: dict[str, Publisher] = {}      # lifecycle publishers, by topic
+        self._first_pub: Publisher | None = None   # the first of them (``active`` asks it)
         self._plain: list[Publisher] = []          # publishers that speak while inactive
         self._made_services: list[Service] = []
 
@@ -56,6 +57,8 @@ class ApdsLifecycleNode(LifecycleNode):
         for topic, msg_type in topics:
             self._pubs[topic] = self.create_lifecycle_publisher(msg_type, topic,
                                                                 qos_for(topic))
+            if self._first_pub is None:
+                self._first_pub = self._pubs[topic]
 
     def plain_publisher(self, msg_type: Any, topic: str, qos: Any = None) -> Publisher:
         pub = self.create_publisher(msg_type, topic, qos if qos is not None else qos_for(topic))
@@ -84,7 +87,7 @@ class ApdsLifecycleNode(LifecycleNode):
     @property
     def active(self) -> bool:
         """Configured and active: the lifecycle publishers pass messages on."""
-        first = next(iter(self._pubs.values()), None)
+        first = self._first_pub
         return first is not None and first.is_activated
 
     # --- teardown ---------------------------------------------------------------------------
@@ -108,3 +111,4 @@ class ApdsLifecycleNode(LifecycleNode):
             self.destroy_publisher(pub)
         self._made_services, self._plain = [], []
         self._pubs.clear()
+        self._first_pub = None

@@ -166,8 +166,9 @@ class DeliveryNode(ApdsLifecycleNode):
         if out.available is not None:
             gate.publish(pubs[c.AVAILABLE], Availability(
                 available=out.available, last_delivered_id=s.last_delivered_id, time=t))
-        if _key(s) != self._sent_key:
-            self._sent_key = _key(s)
+        key = _key(s)
+        if key != self._sent_key:
+            self._sent_key = key
             gate.publish(pubs[c.DS_STATE], status_msg(s, t))
 
 

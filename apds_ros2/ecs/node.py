@@ -61,6 +61,12 @@ START_POLL_S = 0.02        # lockstep: how often to check whether every particip
 WATCHDOG_S = 0.05          # lockstep: ack timeouts, and the pace of a run with no members
 FREE_RUN_BURST = 50        # lockstep with no members: steps per watchdog tick at most
 MAX_PENDING_ADDS = 10_000  # lockstep: /addRequest messages held for the next step at most
+# The samples in the order sent each step: /time last, since in real time it is what the
+# nodes react to, with the pose of the same step already in.
+_SAMPLE_ORDER = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
+                 c.DISPLACEMENT, c.CLOCK, c.TIME)
+READERS_REFRESH_S = 0.02   # wall s between asking which samples have a matched reader: well
+                           # inside a joining node's settle time (lockstep/join.py)
 
 
 class EcsSimNode(Node):
@@ -106,6 +112,8 @@ class EcsSimNode(Node):
                 c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
                 c.DISPLACEMENT)}
         self._samples[c.CLOCK] = (self._pubs[c.CLOCK], Clock())
+        self._read: list[tuple[str, Publisher, Any]] = []   # the samples with a reader
+        self._read_at = -float('inf')                       # wall time of that answer
 
         self._coordinator: LockstepCoordinator | None = None
         if self._lockstep:
@@ -385,19 +393,22 @@ class EcsSimNode(Node):
         if world.algorithm != self._sent_algorithm:
             self._sent_algorithm = world.algorithm
             self._send(pubs[c.ALGORITHM], String(data=world.algorithm))
-        samples = self._samples
-        for topic, value in ((c.X_POSITION, world.x), (c.Y_POSITION, world.y),
-                             (c.ANGLE_POSITION, world.theta),
-                             (c.ANGLE_POSITION_SPEC, world.theta),
-                             (c.DISPLACEMENT, world.e), (c.CLOCK, t), (c.TIME, t)):
-            pub, msg = samples[topic]
-            if not pub.get_subscription_count():
-                continue
+        now = time.monotonic()
+        if now - self._read_at >= READERS_REFRESH_S:
+            # A graph query per sample and step cost about what sending it does; a reader
+            # that matches is seen within READERS_REFRESH_S (in real time: at every step).
+            self._read_at = now
+            self._read = [(topic, *self._samples[topic]) for topic in _SAMPLE_ORDER
+                          if self._samples[topic][0].get_subscription_count()]
+        values = {c.X_POSITION: world.x, c.Y_POSITION: world.y, c.ANGLE_POSITION: world.theta,
+                  c.ANGLE_POSITION_SPEC: world.theta, c.DISPLACEMENT: world.e, c.TIME: t}
+        send = self._send
+        for topic, pub, msg in self._read:
             if topic == c.CLOCK:
                 msg.clock.sec, msg.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
             else:
-                msg.data = float(value)
-            self._send(pub, msg)
+                msg.data = float(values[topic])
+            send(pub, msg)
 
 
 def _make_node() -> EcsSimNode:

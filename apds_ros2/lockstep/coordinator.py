@@ -35,7 +35,7 @@ from rclpy.subscription import Subscription
 
 from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
-from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD
+from apds_ros2.lockstep.participant import DONE, IDLE_ACK_PERIOD, JOIN, LEAVE, WAKE
 from apds_ros2.qos import qos_for
 
 
@@ -156,7 +156,7 @@ class LockstepCoordinator:
         totals, marks, idle = self._totals, self._input_mark, self._idle
         inputs = set()
         for name in self.members:
-            mark = sum(totals[slot] for slot in self._input_slots[name])
+            mark = sum(map(totals.__getitem__, self._input_slots[name]))
             if marks.get(name) != mark:
                 marks[name] = mark
                 inputs.add(name)
@@ -229,7 +229,7 @@ class LockstepCoordinator:
     def _on_ack(self, ack: LockstepAck) -> None:
         self.acks_received += 1
         name, kind = ack.node, ack.kind
-        if kind == LockstepAck.KIND_JOIN:
+        if kind == JOIN:
             self.members[name] = set(ack.subscribed)
             self._input_slots[name] = [self._slot(t) for t in ack.subscribed]
             self._input_mark.pop(name, None)     # its first tick counts as bringing input
@@ -247,7 +247,7 @@ class LockstepCoordinator:
                 self._member_slots[name] = [self._slot(t) for t in ack.topics]
                 counts = self._member_counts[name]
                 counts.extend([0] * (len(ack.topics) - len(counts)))
-            if kind == LockstepAck.KIND_LEAVE:
+            if kind == LEAVE:
                 self._count(name, ack)
                 self.members.pop(name, None)
                 self._waiting.discard(name)
@@ -257,7 +257,7 @@ class LockstepCoordinator:
                 return
             if name in self.members:             # a dropped node's publishes no longer count
                 self._count(name, ack)
-                if (kind == LockstepAck.KIND_WAKE or not ack.idle
+                if (kind == WAKE or not ack.idle
                         or int(ack.step) < self._welcomed_at.get(name, self._step + 1)):
                     self._idle.discard(name)
                 else:
@@ -266,7 +266,7 @@ class LockstepCoordinator:
                         # Idle since a step before the open one, which brings it nothing: an
                         # ack that came after this step opened; do not wait for it here.
                         self._waiting.discard(name)
-                if kind == LockstepAck.KIND_DONE and int(ack.step) == self._step:
+                if kind == DONE and int(ack.step) == self._step:
                     self._waiting.discard(name)
         else:
             return

@@ -48,6 +48,10 @@ StepCallback = Callable[[int, float], None]
 JOIN_POLL_PERIOD_S = 0.05
 IDLE_ACK_PERIOD = 10       # an idle member acks every step k with k % this == 0 all the same,
                            # so that one that has died is still found out (and dropped)
+# The ack kinds as plain ints: LockstepAck.KIND_* is a metaclass property, a Python call on
+# every read, and these are read several times per ack on both sides.
+JOIN, DONE, LEAVE, WAKE = (LockstepAck.KIND_JOIN, LockstepAck.KIND_DONE,
+                           LockstepAck.KIND_LEAVE, LockstepAck.KIND_WAKE)
 
 
 class LockstepParticipant:
@@ -80,7 +84,9 @@ class LockstepParticipant:
         self._layout_slot: dict[str, int] = {}   # its topics' positions
         self._ack = LockstepAck(node=node.get_fully_qualified_name(), check_fields=False)
         self._pending: LockstepTick | None = None
-        self._pending_counts: dict[str, int] = {}
+        self._pending_counts: list[int] = []    # per gated topic (name order): received by
+                                                 # this tick's count, the offset taken off
+        self._slots: list[int] | None = None     # per gated topic, its layout slot (-1: none)
         self._held_step: int | None = None
         self._hold = False
         self._joined = False
@@ -105,6 +111,7 @@ class LockstepParticipant:
         if self.lockstep:
             self._gated[topic] = callback
             self._gated_order = sorted(self._gated)      # released in name order
+            self._slots = None
             self._buffer[topic] = deque()
             self._received[topic] = 0
             self._delivered[topic] = 0
@@ -148,7 +155,7 @@ class LockstepParticipant:
     def close(self) -> None:
         """Leave the barrier and destroy what this participant created."""
         if self._joined and self._ack_pub is not None:
-            self._send(LockstepAck.KIND_LEAVE, self._last_step)
+            self._send(LEAVE, self._last_step)
         self._joined = False
         if self._join_timer is not None:
             self._node.destroy_timer(self._join_timer)
@@ -166,14 +173,14 @@ class LockstepParticipant:
         self._hold = True
         if self._idle_sent and self._joined and self._ack_pub is not None:
             # The simulator may not be waiting for us: from its next step on it will.
-            self._send(LockstepAck.KIND_WAKE, self._last_step)
+            self._send(WAKE, self._last_step)
 
     def release(self) -> None:
         """Send the withheld ack, if any."""
         self._hold = False
         if self._held_step is not None:
             step, self._held_step = self._held_step, None
-            self._send(LockstepAck.KIND_DONE, step)
+            self._send(DONE, step)
 
     @property
     def joined(self) -> bool:
@@ -190,7 +197,7 @@ class LockstepParticipant:
         self._join_timer = None
         self._joined = True
         self._first_tick_after_join = True
-        self._send(LockstepAck.KIND_JOIN, self._last_step)
+        self._send(JOIN, self._last_step)
 
     def _on_time(self, msg: Float64) -> None:
         self._on_step(-1, float(msg.data))
@@ -199,6 +206,7 @@ class LockstepParticipant:
         if tick.topics:
             self._layout = int(tick.layout)
             self._layout_slot = {topic: i for i, topic in enumerate(tick.topics)}
+            self._slots = None
         if not self._joined or tick.layout != self._layout:
             # Not a member yet, or a tick opened before the simulator had our join (it does
             # not wait for us there) whose layout we do not hold: the past, as before joining.
@@ -207,8 +215,10 @@ class LockstepParticipant:
             return
         if not self._welcomed and self._ack.node in tick.joined:
             self._welcomed = True                # from this step on our acks may say idle
-        slot, counts = self._layout_slot, tick.counts
-        due = {topic: counts[slot[topic]] if topic in slot else 0 for topic in self._gated}
+        if self._slots is None:
+            self._slots = [self._layout_slot.get(topic, -1) for topic in self._gated_order]
+        counts = tick.counts
+        due = [counts[i] if i >= 0 else 0 for i in self._slots]
         if self._first_tick_after_join:
             self._first_tick_after_join = False
             # Joined after the run started (a restarted node): our subscriptions missed what
@@ -216,22 +226,24 @@ class LockstepParticipant:
             self._needs_resync = self._seen_tick_before_join or tick.step > 0
         if self._needs_resync:
             self._needs_resync = False
+            due_of = dict(zip(self._gated_order, due, strict=True))
             for topic in self._gated:
-                self._offset[topic] = due[topic] - self._received[topic]
+                self._offset[topic] = due_of[topic] - self._received[topic]
                 self._deliver(topic, len(self._buffer[topic]))
+        offset = self._offset
         self._pending = tick
-        self._pending_counts = due
+        self._pending_counts = [n - offset[topic]
+                                for topic, n in zip(self._gated_order, due, strict=True)]
         self._try_release()
 
     def _try_release(self) -> None:
         tick = self._pending
         if tick is None:
             return
-        counts, offset, delivered, buffer = (self._pending_counts, self._offset,
-                                             self._delivered, self._buffer)
+        delivered, buffer = self._delivered, self._buffer
         due = []
-        for topic in self._gated_order:
-            want = counts[topic] - offset[topic] - delivered[topic]
+        for topic, n in zip(self._gated_order, self._pending_counts, strict=True):
+            want = n - delivered[topic]
             if want > len(buffer[topic]):
                 return
             if want > 0:
@@ -245,7 +257,7 @@ class LockstepParticipant:
         if self._hold:
             self._held_step = step
         elif due or not self._idle_sent or step % IDLE_ACK_PERIOD == 0:
-            self._send(LockstepAck.KIND_DONE, step)      # the steps the simulator waits in
+            self._send(DONE, step)      # the steps the simulator waits in
 
     def _deliver(self, topic: str, n: int) -> None:
         buf, callback = self._buffer[topic], self._gated[topic]
@@ -255,16 +267,16 @@ class LockstepParticipant:
 
     def _send(self, kind: int, step: int) -> None:
         ack = self._ack            # one message reused: publish() serialises it at once
-        idle = (kind == LockstepAck.KIND_DONE and self._welcomed and self._idle is not None
+        idle = (kind == DONE and self._welcomed and self._idle is not None
                 and not self._hold and bool(self._idle()))
         self._idle_sent = idle
         ack.kind, ack.step, ack.layout, ack.idle = kind, max(0, step), self._layout, idle
         published = self._published
-        if kind != LockstepAck.KIND_DONE or len(published) != self._sent_topics:
+        if kind != DONE or len(published) != self._sent_topics:
             ack.topics = list(published)
             self._sent_topics = len(published)
         else:
             ack.topics = []
         ack.counts = array('Q', published.values())
-        ack.subscribed = sorted(self._gated) if kind == LockstepAck.KIND_JOIN else []
+        ack.subscribed = sorted(self._gated) if kind == JOIN else []
         self._ack_pub.publish(ack)

@@ -11,7 +11,7 @@ import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
@@ -20,9 +20,10 @@ CCW = +1   # direction of increasing s: counter-clockwise on screen
 CW = -1
 
 
-@dataclass(frozen=True)
-class Projection:
-    """Where a point lies relative to the centreline."""
+class Projection(NamedTuple):
+    """Where a point lies relative to the centreline (a named tuple: the simulator makes one
+    per physics substep, and a tuple is several times cheaper to make than a frozen
+    dataclass)."""
 
     s: float            # arc length of the nearest centreline point, ft, in [0, length)
     x: float            # that point, ft
@@ -89,27 +90,29 @@ class Track:
                 return self._projection(x, y, seg, t)
         return self._projection(x, y, *self._nearest(x, y))
 
-    def _on_segment(self, x: float, y: float, i: int) -> tuple[float, float]:
-        ax, ay, dx, dy, len2, _ = self._segments
-        px, py = x - ax[i], y - ay[i]
-        t = 0.0 if len2[i] == 0 else min(1.0, max(0.0, (px * dx[i] + py * dy[i]) / len2[i]))
-        ex, ey = px - t * dx[i], py - t * dy[i]
-        return t, ex * ex + ey * ey
-
     def _walk(self, x: float, y: float, seg: int) -> tuple[int, float, float]:
-        n = len(self.points)
-        t, d2 = self._on_segment(x, y, seg)
-        for step in (1, -1):
+        """From segment ``seg`` to the nearest local minimum of the distance to (x, y): the
+        segment, the parameter t on it and the squared distance (one loop, the segment
+        arithmetic inline: it runs ten times per simulator step)."""
+        ax, ay, dx, dy, len2, _ = self._segments
+        n = len(ax)
+        best = None
+        for step in (0, 1, -1):      # 0: the hint itself, then each way while it gets closer
             moved = False
-            for _ in range(n):
-                nxt = (seg + step) % n
-                nt, nd2 = self._on_segment(x, y, nxt)
-                if nd2 >= d2:
+            i = seg
+            for _ in range(n if step else 1):
+                i = (i + step) % n
+                px, py = x - ax[i], y - ay[i]
+                li = len2[i]
+                t = 0.0 if li == 0 else min(1.0, max(0.0, (px * dx[i] + py * dy[i]) / li))
+                ex, ey = px - t * dx[i], py - t * dy[i]
+                d2 = ex * ex + ey * ey
+                if best is not None and d2 >= best[2]:
                     break
-                seg, t, d2, moved = nxt, nt, nd2, True
-            if moved:
+                best, moved = (i, t, d2), True
+            if step and moved:
                 break
-        return seg, t, d2
+        return best
 
     def _nearest(self, x: float, y: float) -> tuple[int, float]:
         a = self.points
@@ -122,15 +125,21 @@ class Track:
         k = int(np.argmin(d2))
         return k, float(t[k])
 
+    @functools.cached_property
+    def _cum(self) -> tuple[list[float], float]:
+        """The arc length at each vertex as plain floats, and the length."""
+        return self.cum.tolist(), float(self.cum[-1])
+
     def _projection(self, x: float, y: float, seg: int, t: float) -> Projection:
         ax, ay, dx, dy, _, seg_len = self._segments
+        cum, total = self._cum
         px, py = ax[seg] + dx[seg] * t, ay[seg] + dy[seg] * t
         length = seg_len[seg]
         tx, ty = (dx[seg] / length, dy[seg] / length) if length > 0 else (1.0, 0.0)
         # Left of +s in the y-down frame is the tangent turned by -pi/2: (ty, -tx).
         offset = (x - px) * ty + (y - py) * (-tx)
-        s = (float(self.cum[seg]) + t * length) % self.length
-        return Projection(s=s, x=px, y=py, offset=offset, tangent=(tx, ty), segment=seg)
+        s = (cum[seg] + t * length) % total
+        return Projection(s, px, py, offset, (tx, ty), seg)
 
     def locate(self, x: float, y: float, theta: float,
                hint: int | None = None) -> tuple[float, Projection]:
