@@ -35,7 +35,14 @@ from rclpy.subscription import Subscription
 
 from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
-from apds_ros2.lockstep.participant import DONE, IDLE_ACK_PERIOD, JOIN, LEAVE, WAKE
+from apds_ros2.lockstep.participant import (
+    DONE,
+    IDLE_ACK_PERIOD,
+    JOIN,
+    LEAVE,
+    WAKE,
+    publish_now,
+)
 from apds_ros2.qos import qos_for
 
 
@@ -115,7 +122,7 @@ class LockstepCoordinator:
             msg_type, topic, buffered, qos_for(topic), callback_group=self._group)
 
     def publish(self, publisher: Publisher, msg: Any) -> None:
-        publisher.publish(msg)
+        publish_now(publisher, msg)
         slot = self._own_slot.get(publisher)
         if slot is None:
             topic = publisher.topic_name
@@ -177,7 +184,7 @@ class LockstepCoordinator:
         for name in tick.joined:
             self._welcomed_at[name] = step
         self._announced = self._layout
-        self._tick_pub.publish(tick)
+        publish_now(self._tick_pub, tick)
 
     def step_complete(self) -> bool:
         """All members acked and all their messages to us arrived; if so, hand them over."""

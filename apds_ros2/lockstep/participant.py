@@ -54,6 +54,15 @@ JOIN, DONE, LEAVE, WAKE = (LockstepAck.KIND_JOIN, LockstepAck.KIND_DONE,
                            LockstepAck.KIND_LEAVE, LockstepAck.KIND_WAKE)
 
 
+def publish_now(publisher: Publisher, msg: Any) -> None:
+    """``publisher.publish(msg)`` without rclpy's Python wrapper (a ``with handle`` block and an
+    isinstance test, ~a tenth of the CPU of a step's nine counted publishes): the message
+    type is checked here, more cheaply. A destroyed publisher raises, as before."""
+    if type(msg) is not publisher.msg_type:
+        raise TypeError(f'{publisher.topic_name} takes {publisher.msg_type}, not {type(msg)}')
+    publisher.handle.publish(msg)
+
+
 class LockstepParticipant:
     """Gates a node's inputs and reactions on the simulator's ticks.
 
@@ -138,7 +147,7 @@ class LockstepParticipant:
         """Publish and count it (an inactive lifecycle publisher sends nothing, counts nothing)."""
         if isinstance(publisher, LifecyclePublisher) and not publisher.is_activated:
             return
-        publisher.publish(msg)
+        publish_now(publisher, msg)
         topic = self._topics.get(id(publisher))
         if topic is None:
             topic = self._topics[id(publisher)] = publisher.topic_name
@@ -279,4 +288,4 @@ class LockstepParticipant:
             ack.topics = []
         ack.counts = array('Q', published.values())
         ack.subscribed = sorted(self._gated) if kind == JOIN else []
-        self._ack_pub.publish(ack)
+        publish_now(self._ack_pub, ack)
