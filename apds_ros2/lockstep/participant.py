@@ -56,8 +56,9 @@ JOIN, DONE, LEAVE, WAKE = (LockstepAck.KIND_JOIN, LockstepAck.KIND_DONE,
 
 def publish_now(publisher: Publisher, msg: Any) -> None:
     """``publisher.publish(msg)`` without rclpy's Python wrapper (a ``with handle`` block and an
-    isinstance test, ~a tenth of the CPU of a step's nine counted publishes): the message
-    type is checked here, more cheaply. A destroyed publisher raises, as before."""
+    isinstance test: about a quarter of a small message's publish, and a lockstep step makes
+    ~10). The message type is checked here, more cheaply; a destroyed publisher raises, as
+    before. For lockstep's counted publishes only: in real time tracers may wrap publish()."""
     if type(msg) is not publisher.msg_type:
         raise TypeError(f'{publisher.topic_name} takes {publisher.msg_type}, not {type(msg)}')
     publisher.handle.publish(msg)
@@ -147,7 +148,10 @@ class LockstepParticipant:
         """Publish and count it (an inactive lifecycle publisher sends nothing, counts nothing)."""
         if isinstance(publisher, LifecyclePublisher) and not publisher.is_activated:
             return
-        publish_now(publisher, msg)
+        if self.lockstep:
+            publish_now(publisher, msg)
+        else:                          # real time: the plain path, which tracers may wrap
+            publisher.publish(msg)
         topic = self._topics.get(id(publisher))
         if topic is None:
             topic = self._topics[id(publisher)] = publisher.topic_name
