@@ -35,7 +35,14 @@ from rclpy.subscription import Subscription
 
 from apds_interfaces.msg import LockstepAck, LockstepTick
 from apds_ros2 import constants as c
-from apds_ros2.lockstep.participant import IDLE_ACK_PERIOD
+from apds_ros2.lockstep.participant import (
+    DONE,
+    IDLE_ACK_PERIOD,
+    JOIN,
+    LEAVE,
+    WAKE,
+    publish_now,
+)
 from apds_ros2.qos import qos_for
 
 
@@ -115,7 +122,7 @@ class LockstepCoordinator:
             msg_type, topic, buffered, qos_for(topic), callback_group=self._group)
 
     def publish(self, publisher: Publisher, msg: Any) -> None:
-        publisher.publish(msg)
+        publish_now(publisher, msg)
         slot = self._own_slot.get(publisher)
         if slot is None:
             topic = publisher.topic_name
@@ -156,7 +163,7 @@ class LockstepCoordinator:
         totals, marks, idle = self._totals, self._input_mark, self._idle
         inputs = set()
         for name in self.members:
-            mark = sum(totals[slot] for slot in self._input_slots[name])
+            mark = sum(map(totals.__getitem__, self._input_slots[name]))
             if marks.get(name) != mark:
                 marks[name] = mark
                 inputs.add(name)
@@ -177,7 +184,7 @@ class LockstepCoordinator:
         for name in tick.joined:
             self._welcomed_at[name] = step
         self._announced = self._layout
-        self._tick_pub.publish(tick)
+        publish_now(self._tick_pub, tick)
 
     def step_complete(self) -> bool:
         """All members acked and all their messages to us arrived; if so, hand them over."""
@@ -229,7 +236,7 @@ class LockstepCoordinator:
     def _on_ack(self, ack: LockstepAck) -> None:
         self.acks_received += 1
         name, kind = ack.node, ack.kind
-        if kind == LockstepAck.KIND_JOIN:
+        if kind == JOIN:
             self.members[name] = set(ack.subscribed)
             self._input_slots[name] = [self._slot(t) for t in ack.subscribed]
             self._input_mark.pop(name, None)     # its first tick counts as bringing input
@@ -247,7 +254,7 @@ class LockstepCoordinator:
                 self._member_slots[name] = [self._slot(t) for t in ack.topics]
                 counts = self._member_counts[name]
                 counts.extend([0] * (len(ack.topics) - len(counts)))
-            if kind == LockstepAck.KIND_LEAVE:
+            if kind == LEAVE:
                 self._count(name, ack)
                 self.members.pop(name, None)
                 self._waiting.discard(name)
@@ -257,7 +264,7 @@ class LockstepCoordinator:
                 return
             if name in self.members:             # a dropped node's publishes no longer count
                 self._count(name, ack)
-                if (kind == LockstepAck.KIND_WAKE or not ack.idle
+                if (kind == WAKE or not ack.idle
                         or int(ack.step) < self._welcomed_at.get(name, self._step + 1)):
                     self._idle.discard(name)
                 else:
@@ -266,7 +273,7 @@ class LockstepCoordinator:
                         # Idle since a step before the open one, which brings it nothing: an
                         # ack that came after this step opened; do not wait for it here.
                         self._waiting.discard(name)
-                if kind == LockstepAck.KIND_DONE and int(ack.step) == self._step:
+                if kind == DONE and int(ack.step) == self._step:
                     self._waiting.discard(name)
         else:
             return
