@@ -68,14 +68,14 @@ def test_the_fault_free_run_is_the_offline_one():
     """The crash times below are read off this run."""
     r = run_offline(OfflineOptions(scenario=FOUR))
     times = [t for p in r['packages'] for t in (p['picked_up'], p['dropped_off'])]
-    assert times == pytest.approx([1.1, 29.2, 70.0, 101.4, 131.1, 196.8, 272.5, 310.0])
+    assert times == pytest.approx([1.1, 29.2, 70.0, 101.4, 131.1, 199.5, 261.0, 294.0])
 
 
 @pytest.mark.system
 def test_each_node_crashed_mid_delivery_comes_back(tmp_path):
     """The DS carrying package 1, the AGV driving package 2, the active and the idle SS while
     package 3 is out, the DS again delivering package 4: all come back, all delivered once."""
-    kills = '15:ds,85:agv,150:active_ss,165:idle_ss,300:ds'
+    kills = '15:ds,85:agv,150:active_ss,165:idle_ss,280:ds'
     f = soak(tmp_path, '--kill', kills, scenario=FOUR)
     assert_exactly_once(f, 4)
     assert [name for _, name in f['kills']] == ['ds', 'agv', 'ss_fcfs', 'ss_edf', 'ds']
