@@ -25,7 +25,8 @@ def test_quick_run_records_figures(name: str, tmp_path: Path) -> None:
     assert proc.returncode == 0, f'{name}: exit {proc.returncode}\n{proc.stderr[-3000:]}'
     result = json.loads((tmp_path / f'{name}.json').read_text())
     assert result['name'] == name
-    assert result['command'].startswith(f'python bench/{BENCHES[name][0]} --quick')
+    assert result['command'].startswith((f'python bench/{BENCHES[name][0]} --quick',
+                                          f'./apds bench {name} --quick'))
     assert len(result['commit']['head'] or '') == 40
     m = result['machine']
     assert m['cores'] >= 1 and m['python'] and m['date']

@@ -98,6 +98,8 @@ good_request = st.builds(
     st.sampled_from(sorted(HOUSES)), st.booleans(), st.sampled_from([0.0, 0.1, 0.2]),
     st.floats(0.0, 1e4))
 
+NEVER_LOST = 1e6      # ft: the simulator's (and the oracle's) lost_limit here
+
 
 def spoil(msg: PackageRequest, how: tuple[str, Any]) -> PackageRequest:
     """A good request with one field made wrong."""
@@ -319,7 +321,7 @@ class Oracle:
     messages in arrival order; checks events, queues and the sender-visible properties."""
 
     def __init__(self, track_file: str) -> None:
-        self.world = w.World(load_track(track_file))
+        self.world = w.World(load_track(track_file), lost_limit=NEVER_LOST)
         self.track = self.world.track
         self.done = 0                        # log entries checked
         self.previous: Step | None = None
@@ -430,7 +432,10 @@ def test_course_topics_into_the_simulator(context, spinning, tmp_path):
     scenario = tmp_path / 'open.yaml'
     scenario.write_text('end: {all_delivered: false, max_time: 100000}\nrequests: []\n')
     params = {'mode': 'lockstep', 'track_file': track, 'scenario_file': str(scenario),
-              'lockstep_participants': [DRIVER], 'lockstep_ack_timeout': 3600.0}
+              'lockstep_participants': [DRIVER], 'lockstep_ack_timeout': 3600.0,
+              # Random velocities and teleports drive the AGV anywhere: the run must go on
+              # (the judge's lost rule is tested on its own, test/ecs/test_ecs_world.py).
+              'lost_limit': NEVER_LOST}
     sim = EcsSimNode(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()])
     driver = Driver(context)

@@ -38,19 +38,19 @@ from apds_ros2.tools.bench import lock_free_domain
 pytestmark = pytest.mark.system
 
 # The FOUR scenario of test/system/test_reliability_faults.py. Fault-free: picked up at 1.1, 70.0,
-# 131.1, 272.5 s, dropped off at 29.2, 101.4, 196.8, 310.0 s (FCFS).
+# 131.1, 261.0 s, dropped off at 29.2, 101.4, 199.5, 294.0 s (FCFS).
 FOUR = {'name': 'four', 'algorithm': 'FCFS', 'end': {'max_time': 1500},
         'requests': [{'at': 1, 'delivery_time': 2, 'house': 2, 'deadline': 300},
                      {'at': 2, 'delivery_time': 2, 'house': 3, 'deadline': 600},
                      {'at': 3, 'delivery_time': 1, 'house': 1, 'deadline': 900},
                      {'at': 4, 'delivery_time': 1, 'house': 2, 'deadline': 950}]}
-# (sim s, node): the DS carrying package 1, the active and the idle SS while package 3 is out
-# and 4 waits, the AGV carrying package 3 (on the straight of 178.3-183.1 s), the DS again
-# carrying package 4.
-AGV_KILL = 179.5
-AGV_KILL_LATEST = 182.5    # the AGV must stop (a step or two after the kill) before 183.1 s
-KILLS = [(15.0, c.DS_NODE), (150.0, c.SS_FCFS_NODE), (165.0, c.SS_EDF_NODE),
-         (AGV_KILL, c.AGV_NODE), (300.0, c.DS_NODE)]
+# (sim s, node): the DS carrying package 1, the AGV carrying package 3 (on the straight of
+# 131.2-134.4 s, out of the station), the active and the idle SS while package 3 is out and 4
+# waits, the DS again carrying package 4.
+AGV_KILL = 132.3
+AGV_KILL_LATEST = 133.8    # the AGV must stop (a step or two after the kill) before 134.4 s
+KILLS = [(15.0, c.DS_NODE), (AGV_KILL, c.AGV_NODE), (150.0, c.SS_FCFS_NODE),
+         (165.0, c.SS_EDF_NODE), (280.0, c.DS_NODE)]
 STALL_AFTER_S = 2.0        # the DS's stall_after: sim s a standing AGV waits for its leg again
 HEARTBEAT_S = 0.2          # the manager's heartbeat_period here (lost after 2 misses of 0.5 s)
 NOTICED_WITHIN_S = 5.0     # wall s from SIGKILL to the manager's LOST event (seen: 1.1-2.1)
@@ -151,5 +151,5 @@ def test_the_drop_offs_are_the_fault_free_ones_but_for_the_agv_stall(faulty, fau
     by_id = {p['id']: p for p in faulty.results['packages']}
     assert [by_id[i]['dropped_off'] for i in (1, 2)] == pytest.approx([29.2, 101.4])
     assert [by_id[i]['dropped_off'] for i in (3, 4)] == pytest.approx(
-        [196.8 + shift, 310.0 + shift])
+        [199.5 + shift, 294.0 + shift])
 
