@@ -1,6 +1,6 @@
-"""README's and docs/performance.md's figure tables, generated from the committed raw results
-(bench/results/<name>.json, written by ``./apds bench --out bench/results``), so that no figure
-in them is typed by hand.
+"""README's, docs/performance.md's and docs/scheduling.md's figure tables, generated from the
+committed raw results (bench/results/<name>.json, written by
+``./apds bench --out bench/results``), so that no figure in them is typed by hand.
 
 A generated block sits between two markers; everything else in a document is left alone:
 
@@ -34,7 +34,7 @@ from typing import Any
 
 from apds_ros2.tools.bench import BENCHES, RESULTS_DIR, ROOT
 
-DOCUMENTS = ('README.md', 'docs/performance.md')
+DOCUMENTS = ('README.md', 'docs/performance.md', 'docs/scheduling.md')
 BLOCK = re.compile(r'(<!-- figures:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /figures -->)',
                    re.S)
 # README's order: what a user asks first (how fast, how prompt), then the rest.

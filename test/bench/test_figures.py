@@ -44,8 +44,9 @@ def figure_rows(text: str) -> list[str]:
 
 @pytest.mark.parametrize('doc', figures.DOCUMENTS)
 def test_every_figure_row_names_its_command(doc: str) -> None:
-    rows = figure_rows((ROOT / doc).read_text())
-    assert rows
+    text = (ROOT / doc).read_text()
+    rows = figure_rows(text)
+    assert rows or 'figures:details' in text      # a document may show only a bench's tables
     for row in rows:
         assert re.search(r'\| `[^`]+` \|$', row), row
 
@@ -66,7 +67,7 @@ def test_table1_comes_from_its_result(results: dict) -> None:
 
 
 def test_a_missing_result_file_fails(results: dict) -> None:
-    rest = {k: v for k, v in results.items() if k != 'table1'}
+    rest = {k: v for k, v in results.items() if k not in ('table1', 'soak_ros')}
     with pytest.raises(figures.FiguresError, match=r'table1\.json is missing'):
         figures.regenerate('<!-- figures:table1 -->\nold\n<!-- /figures -->\n', rest)
     with pytest.raises(figures.FiguresError, match=r'soak_ros\.json is missing'):
