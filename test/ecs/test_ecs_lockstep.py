@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import pytest
 from kit.synthetic import HOUSES, PICKUP, write_course_like_track
+from kit.waits import wait_until
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -397,11 +398,17 @@ def test_hold_wakes_an_idle_member_and_stops_the_world(ros):
     sim = ros.sim(scenario([], max_time=150.0), participants=(DRIVER, 'ecs_test_listener'))
     ros.driver(lambda d, k, t: [])
     listener = ros.add(Listener(ros.ctx, idle=True))
-    listener.later(0.3, listener.gate.hold)
-    time.sleep(1.0)
-    held = sim.results()['steps']
-    time.sleep(0.5)
-    assert 0 < sim.results()['steps'] == held < 1501, 'the world did not stop on hold()'
+    def steps() -> int:
+        return sim.results()['steps']
+    wait_until(lambda: steps() > 0, TIMEOUT, 'the world stepping with the idle member')
+    listener.later(0.0, listener.gate.hold)
+
+    def still() -> bool:
+        before = steps()
+        time.sleep(0.5)
+        return steps() == before
+    wait_until(still, TIMEOUT, 'the world to stop on hold()')
+    assert 0 < steps() < 1501, 'stopped by the hold, not by the end of the run'
     listener.later(0.0, listener.gate.release)
     assert sim.wait_finished(6 * TIMEOUT)
 
