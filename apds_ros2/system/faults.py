@@ -67,19 +67,22 @@ def event_mark(msg: Any) -> Mark | None:
 
 def match_marks(restarts: Sequence[Restart], marks: Sequence[Mark]) -> None:
     """Fill in each restart's lost_at and back_at: the first such marks of its node after it
-    died (each mark serves one restart)."""
+    died and before its node's next death (each mark serves one restart; a mark missed stays
+    None rather than borrowing the next restart's)."""
     used: set[int] = set()
 
-    def first(node: str, kind: str, after: float) -> float | None:
+    def first(node: str, kind: str, after: float, before: float) -> float | None:
         for i, (t, n, k) in enumerate(marks):
-            if i not in used and n == node and k == kind and t >= after:
+            if i not in used and n == node and k == kind and after <= t < before:
                 used.add(i)
                 return t
         return None
-    for r in restarts:
-        r.lost_at = first(r.node, LOST, r.since - POLL_S)
+    for i, r in enumerate(restarts):
+        later = [x.since - POLL_S for x in restarts[i + 1:] if x.node == r.node]
+        before = min(later, default=float('inf'))
+        r.lost_at = first(r.node, LOST, r.since - POLL_S, before)
         if r.lost_at is not None:
-            r.back_at = first(r.node, BACK, r.lost_at)
+            r.back_at = first(r.node, BACK, r.lost_at, before)
 
 
 class SupervisorNode:
@@ -132,11 +135,14 @@ class SupervisorNode:
             self._hook(self.time)
 
     def _try_join(self) -> None:
-        """Join once the ticks and the simulator's ack reader are matched, and a settle
-        later (a JOIN sent before its reader is matched is lost, and step 0 never comes)."""
+        """Join once the ticks, the simulator's ack reader and the manager's events are
+        matched, and a settle later: a JOIN sent before its reader is matched is lost, and
+        step 0 never comes; an event sent before its writer is matched is never heard, and a
+        kill early in the run would take a later kill's LOST for its own."""
         node = self._node
         if self._matched_at is None:
-            if node.count_publishers(c.TICK) and node.count_subscribers(c.ACK):
+            if (node.count_publishers(c.TICK) and node.count_subscribers(c.ACK)
+                    and node.count_publishers(c.LIFECYCLE_EVENTS)):
                 self._matched_at = time.monotonic()
         elif time.monotonic() - self._matched_at >= SUPERVISOR_SETTLE_S:
             self._gate.join()

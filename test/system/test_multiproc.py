@@ -152,6 +152,19 @@ def test_the_manager_events_say_when_a_node_was_noticed_and_back() -> None:
     assert late.lost_at is None and late.recovered_s is None
 
 
+def test_a_missed_lost_event_is_not_borrowed_from_the_nodes_next_death() -> None:
+    """Seen in CI: the first DS kill's LOST never reached the supervisor, which took the
+    second kill's LOST (25 s later) for it and left the second one unmatched."""
+    marks = [m for m in map(event_mark, [event(ManagedNodeEvent.KIND_LOST, 'ds', 125.0),
+                                         event(ManagedNodeEvent.KIND_RESPAWNED, 'ds', 126.0)])
+             if m is not None]
+    first = Restart(node='ds', old_pid=1, returncode=-9, ended_at=100.0, killed_at=100.0)
+    second = Restart(node='ds', old_pid=2, returncode=-9, ended_at=124.0, killed_at=124.0)
+    match_marks([first, second], marks)
+    assert first.lost_at is None and first.back_at is None
+    assert second.noticed_s == pytest.approx(1.0) and second.recovered_s == pytest.approx(2.0)
+
+
 @pytest.mark.timeout(60)
 def test_the_supervisor_hears_the_manager_events_over_dds() -> None:
     """What the lifecycle manager publishes on /apds/lifecycle/events (here a stand-in node in
