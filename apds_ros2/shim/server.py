@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -73,8 +74,13 @@ class ShimServerNode(Node):
     """The simulator's ros_shim HTTP endpoint and web page, as a ROS 2 node."""
 
     def __init__(self, *, host: str | None = None, port: int | None = None,
-                 track: Track | None = None, **kwargs: Any) -> None:
+                 track: Track | None = None, listen_socket: socket.socket | None = None,
+                 **kwargs: Any) -> None:
+        """``listen_socket``: serve on this listening socket instead of binding one (the
+        grader makes it inside a course program's network namespace, so the endpoint is the
+        program's only reachable peer while this node stays in the host's)."""
         super().__init__(c.SHIM_NODE, **kwargs)
+        self._given_socket = listen_socket
         self.host = host if host is not None else declare(
             self, 'host', c.SHIM_HOST, 'Address to bind (127.0.0.1: this machine only).')
         port_param = declare(self, 'port', c.SHIM_PORT,
@@ -153,8 +159,10 @@ class ShimServerNode(Node):
         return f'http://{host}:{self.port}/'
 
     def _bind(self, port: int, max_connections: int) -> HttpServer:
+        given, self._given_socket = self._given_socket, None
         return HttpServer((self.host, port), self, ShimHandler, max_connections,
-                          read_timeout=self.read_timeout, limiter=self.limiter)
+                          read_timeout=self.read_timeout, limiter=self.limiter,
+                          listen_socket=given)
 
     @staticmethod
     def _serve(http: HttpServer) -> threading.Thread:

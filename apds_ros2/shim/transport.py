@@ -92,7 +92,8 @@ class HttpServer(ThreadingHTTPServer):
 
     def __init__(self, address: tuple[str, int], app: HttpApp, handler: type[HttpHandler],
                  max_connections: int, *, read_timeout: float = READ_TIMEOUT_S,
-                 limiter: RateLimiter | None = None) -> None:
+                 limiter: RateLimiter | None = None,
+                 listen_socket: socket.socket | None = None) -> None:
         self.app = app
         self._max = max(1, int(max_connections))
         self.read_timeout = float(read_timeout)
@@ -107,7 +108,15 @@ class HttpServer(ThreadingHTTPServer):
         self.refused = 0
         self.timed_out = 0
         self.closing = False
-        super().__init__(address, handler)
+        if listen_socket is None:
+            super().__init__(address, handler)
+            return
+        # A socket made (bound, listening) elsewhere, e.g. in another network namespace.
+        super().__init__(address, handler, bind_and_activate=False)
+        self.socket.close()
+        self.socket = listen_socket
+        self.server_address = listen_socket.getsockname()[:2]
+        self.server_name, self.server_port = str(self.server_address[0]), self.server_address[1]
 
     def process_request(self, request: Any, client_address: Any) -> None:
         with self._lock:

@@ -320,6 +320,8 @@ for _name, _summary, _module in (
          'apds_ros2.tools.sim'),
         ('bridge', 'the ros_shim bridge: drive a course simulator (HTTP) with the APDS',
          'apds_ros2.tools.bridge'),
+        ('grade', "a course program graded by the spec's five test cases, in a sandbox",
+         'apds_ros2.tools.grade'),
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
          'apds_ros2.tools.bench'),
         ('soak', 'random packages, the package books audited at every step, faults injected',
