@@ -69,7 +69,7 @@ def test_which_file_a_folder_runs(tmp_path: Path) -> None:
     [sub] = submissions(args)
     assert sub.entry == 'apds.py' and sub.whole
     (one / 'helper.py').write_text('')
-    with pytest.raises(ValueError, match='which file is the program.*apds.py, helper.py'):
+    with pytest.raises(ValueError, match=r'which file is the program.*apds\.py, helper\.py'):
         submissions(args)
     args.entry = 'apds.py'
     assert submissions(args)[0].entry == 'apds.py'
