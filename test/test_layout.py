@@ -20,7 +20,8 @@ ROS = ('rclpy', 'apds_interfaces', 'std_msgs', 'std_srvs', 'lifecycle_msgs', 'ro
 PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/controllers.py',
         'scheduler/machine.py', 'scheduler/policies.py', 'delivery/machine.py',
         'ecs/world.py', 'ecs/scenario.py', 'track', 'system/composition.py',
-        'system/offline.py', 'analysis/service.py', 'analysis/optimal.py')
+        'system/offline.py', 'analysis/service.py', 'analysis/optimal.py',
+        'grade/cases.py', 'grade/judging.py', 'grade/report.py')
 # Who may import whom, by first folder under apds_ros2/ (a module at the root is its own
 # name; 'folder.module' allows one module of a folder). A folder not named here may import
 # the shared modules only.
@@ -38,6 +39,7 @@ MAY_IMPORT = {
     'bridge': SHARED | {'ecs', 'shim', 'tools'},
     'analysis': SHARED | {'agv', 'scheduler', 'delivery', 'ecs', 'system'},
     'report': SHARED | {'analysis', 'ecs', 'system', 'agv', 'scheduler', 'delivery', 'manager'},
+    'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench'},
     'system': None,     # the runners compose everything
     'tools': None,      # the commands use everything
 }
