@@ -8,6 +8,7 @@ before the program runs is one line on stderr and EXIT_SETUP: never an unconfine
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import math
@@ -53,6 +54,9 @@ class Limits:
                     or (kind is int and not isinstance(value, int)) or not value > 0:
                 raise ValueError(f'Limits.{f.name} must be a positive {kind.__name__}, '
                                  f'not {value!r}')
+
+
+DEFAULT_LIMITS = Limits()
 
 
 @dataclass(frozen=True)
@@ -139,7 +143,9 @@ def _check(rc: int, what: str) -> None:
 
 def _mount(source: str | None, target: str, fstype: str | None, flags: int,
            data: str | None = None) -> None:
-    enc = (lambda s: None if s is None else s.encode())
+    def enc(text: str | None) -> bytes | None:
+        return None if text is None else text.encode()
+
     _check(_libc.mount(enc(source), enc(target), enc(fstype), ctypes.c_ulong(flags),
                        enc(data)), f'mount {target}')
 
@@ -246,10 +252,8 @@ def _become_program(spec: JailSpec) -> None:
     """In the forked child: limits, the uid with no groups and no new privileges, exec."""
     for sig in range(1, signal.NSIG):
         if sig not in (signal.SIGKILL, signal.SIGSTOP):
-            try:
+            with contextlib.suppress(OSError, ValueError):
                 signal.signal(sig, signal.SIG_DFL)
-            except (OSError, ValueError):
-                pass
     signal.pthread_sigmask(signal.SIG_SETMASK, [])
     try:
         for which, value in _rlimits(spec.limits).items():
@@ -276,10 +280,8 @@ def _supervise(child: int) -> int:
     """As PID 1: reap every orphan, forward termination to the whole namespace, and return the
     program's status (128 + signal for a signal); exiting kills whatever is left."""
     def forward(signum: int, _frame: object) -> None:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(-1, signum)
-        except ProcessLookupError:
-            pass
 
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, forward)

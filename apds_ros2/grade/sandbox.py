@@ -5,6 +5,7 @@ the confinement itself is done by jail.py, run as root and PID 1 of the new name
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import IO
 
 from apds_ros2.grade import jail
-from apds_ros2.grade.jail import EXIT_EXEC, EXIT_SETUP, HIDDEN, JailSpec, Limits
+from apds_ros2.grade.jail import DEFAULT_LIMITS, EXIT_EXEC, EXIT_SETUP, HIDDEN, JailSpec, Limits
 from apds_ros2.grade.netns import NetNamespace, sweep_namespaces
 from apds_ros2.grade.uids import UidLease, kill_all_of, sweep_locks
 
@@ -59,7 +60,7 @@ def _signal_of(returncode: int) -> int | None:
     return None
 
 
-def describe_exit(returncode: int | None, limits: Limits = Limits(),
+def describe_exit(returncode: int | None, limits: Limits = DEFAULT_LIMITS,
                   stopped: bool = False) -> str:
     """One line on how the program ended, for a verdict; ``stopped``: the grader stopped it."""
     if returncode is None:
@@ -98,17 +99,15 @@ def _chown_back(root: Path, mode: int) -> None:
     os.lchown(root, 0, 0)
     for folder, dirs, files in os.walk(root):
         for name in dirs + files:
-            try:
+            with contextlib.suppress(FileNotFoundError):
                 os.lchown(os.path.join(folder, name), 0, 0)
-            except FileNotFoundError:
-                pass
     os.chmod(root, mode)
 
 
 class Sandbox:
     """One run of one untrusted program; start() it, stop() or wait on it, close() it."""
 
-    def __init__(self, netns: NetNamespace, scratch: Path, limits: Limits = Limits(),
+    def __init__(self, netns: NetNamespace, scratch: Path, limits: Limits = DEFAULT_LIMITS,
                  readonly: Sequence[Path] = (), env: Mapping[str, str] | None = None,
                  hidden: Sequence[Path] = ()) -> None:
         if not isinstance(netns, NetNamespace) or netns.closed:
@@ -200,14 +199,21 @@ class Sandbox:
             try:
                 proc.wait(grace)
             except subprocess.TimeoutExpired:
-                self._signal(signal.SIGKILL)
-                try:
-                    proc.wait(2.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+                self._kill(proc)
         kill_all_of(self.uid)
         self._wait_jail_gone()
+
+    def _kill(self, proc: subprocess.Popen) -> None:
+        """SIGKILL the program's processes, so that the jail reports it so; the jail itself
+        only if it does not end then (it is still setting up, say)."""
+        kill_all_of(self.uid)
+        for sig_to in (self._signal, lambda _sig: proc.kill()):
+            try:
+                proc.wait(2.0)
+                return
+            except subprocess.TimeoutExpired:
+                sig_to(signal.SIGKILL)
+        proc.wait()
 
     def _wait_jail_gone(self, timeout: float = 5.0) -> None:
         """A killed unshare leaves its jail to die on its own: wait until it has."""

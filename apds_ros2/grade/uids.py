@@ -3,6 +3,7 @@ kernel drops it if the grader dies), so RLIMIT_NPROC and kills by uid reach one 
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import signal
@@ -88,10 +89,8 @@ class UidLease:
 
     @staticmethod
     def _drop(uid: int, fd: int) -> None:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             _lock_path(uid).unlink()
-        except FileNotFoundError:
-            pass
         os.close(fd)
 
     @property
