@@ -256,6 +256,7 @@ def _become_program(spec: JailSpec) -> None:
                 signal.signal(sig, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_SETMASK, [])
     try:
+        os.closerange(3, resource.getrlimit(resource.RLIMIT_NOFILE)[1])   # before the cap
         for which, value in _rlimits(spec.limits).items():
             resource.setrlimit(which, value)
         os.setgroups([])
@@ -265,7 +266,6 @@ def _become_program(spec: JailSpec) -> None:
         if os.getresuid() != (spec.uid,) * 3 or os.getgroups() or os.getgid() != spec.uid:
             raise OSError('the uid did not stick')
         os.chdir(spec.scratch)
-        os.closerange(3, spec.limits.open_files + 1)
     except OSError as exc:
         _say(f'setup failed: {exc}')
         os._exit(EXIT_SETUP)
