@@ -238,7 +238,14 @@ class Sandbox:
             return
         self._closed = True
         try:
-            self.stop()
+            try:
+                self.stop()
+            except BaseException:           # Ctrl-C mid-stop, say: no grace left
+                self._signal(signal.SIGKILL)
+                if self._proc is not None:
+                    self._proc.kill()
+                kill_all_of(self.uid)
+                raise
         finally:
             try:
                 if self._proc is not None:

@@ -325,6 +325,24 @@ def test_a_missing_command_is_named(netns, tmp_path):
 
 @pytest.mark.system
 @needs_root
+def test_a_failed_setup_never_runs_the_program(netns, tmp_path):
+    scratch, gone = tmp_path / 'scratch', tmp_path / 'gone'
+    scratch.mkdir()
+    gone.mkdir()
+    err = tmp_path / 'setup.err'
+    with Sandbox(netns, scratch, readonly=[gone]) as box, open(os.devnull, 'wb') as o, \
+            err.open('wb') as e:
+        USED_UIDS.append(box.uid)
+        gone.rmdir()                                    # vanishes before the jail binds it
+        rc = box.start(['/bin/sh', '-c', f'touch {scratch}/ran'], o, e).wait(30)
+    assert rc == EXIT_SETUP and 'never ran' in box.describe_exit(rc)
+    assert err.read_text() == f'apds-grade jail: setup failed: read-only path {gone} ' \
+        'does not exist\n'
+    assert not (scratch / 'ran').exists()
+
+
+@pytest.mark.system
+@needs_root
 def test_two_sandboxes_side_by_side(host, tmp_path):
     code = '''
         import socket
