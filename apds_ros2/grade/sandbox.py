@@ -33,7 +33,10 @@ def default_readonly() -> list[Path]:
     """What a Python course program needs: the venv, the interpreter it was made from (here
     under a 0700 /root) and the repository (the project's own shim lives there)."""
     out: list[Path] = []
-    for path in (Path(sys.prefix), Path(sys.base_prefix), ROOT):
+    # The workspace folders may be links elsewhere (a git worktree sharing one build).
+    linked = [p.resolve() for p in (ROOT / '.venv', ROOT / 'build', ROOT / 'install')
+              if p.is_symlink()]
+    for path in (Path(sys.prefix), Path(sys.base_prefix), ROOT, *linked):
         if path.resolve() not in {p.resolve() for p in out}:
             out.append(path)
     return out
