@@ -1,0 +1,212 @@
+"""Whole grades, for real: `./apds grade` on course-style programs (test/grade/programs/,
+fixtures written for these tests, importing the project's own ros_shim client) and on the
+project's own APDS through the bridge, graded as a command. Each program runs unmodified in
+its sandbox against a fresh simulator per case at 2x real time.
+
+The grades run as subprocesses in two waves (the cases of a grade side by side, the grades of
+a wave side by side): first the faulty programs, each on the cases that show its fault, with
+short timeouts; then the correct program and the project's APDS on all five. Two waves, not
+one: each case costs about half a core (a course program polls ~500 requests/s), and these
+programs pace themselves on the wall clock.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from apds_ros2 import constants as c
+from apds_ros2.grade import cases as gc
+from apds_ros2.system.offline import OfflineOptions, run_offline
+from apds_ros2.track.geometry import default_track
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+PROGRAMS = Path(__file__).resolve().parent / 'programs'
+HOST_PORT = 39217            # reaches_host.py tries the host's loopback here
+APDS = (f"bash -c 'source {ROOT}/scripts/env.sh && export PYTHONPATH={ROOT}:$PYTHONPATH "
+        "&& exec python -m apds_ros2.tools.cli bridge'")
+
+# name -> (program or None for APDS, arguments): the faulty wave, then the full one.
+FAULTY = {
+    'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
+    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '75']),
+    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '75']),
+    'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
+    'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
+    'hangs': ('hangs.py', ['--cases', '1', '--timeout', '30']),
+    'floods': ('floods.py', ['--cases', '1', '--timeout', '60']),
+    'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
+    'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
+    'older_style': ('apds_course_old.py', ['--cases', '2', '--timeout', '90']),
+}
+FULL = {
+    'correct': ('apds_course.py', []),
+    'apds': (None, ['--command', APDS]),
+}
+
+
+def grade_argv(program: str | None, args: list[str], out: Path) -> list[str]:
+    target = [str(PROGRAMS / program)] if program else []
+    return [sys.executable, '-m', 'apds_ros2.tools.cli', 'grade', *args, '--out', str(out),
+            '--no-plots', *target]
+
+
+def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
+    """Every grade of ``wave`` at once; name -> {'rc', 'stdout', 'grade', 'out'}."""
+    procs = {}
+    for name, (program, args) in wave.items():
+        out = tmp / name
+        procs[name] = (subprocess.Popen(grade_argv(program, args, out), cwd=ROOT,
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True), out)
+    done = {}
+    for name, (proc, out) in procs.items():
+        stdout, _ = proc.communicate(timeout=900)
+        grade = json.loads((out / 'grade.json').read_text()) if (out / 'grade.json').exists() \
+            else None
+        done[name] = {'rc': proc.returncode, 'stdout': stdout, 'grade': grade, 'out': out}
+    return done
+
+
+def uid_processes() -> list[str]:
+    """Processes on the host running as a sandbox uid (61000-61999)."""
+    found = []
+    for status in Path('/proc').glob('[0-9]*/status'):
+        try:
+            text = status.read_text()
+        except OSError:
+            continue
+        m = re.search(r'^Uid:\s+(\d+)', text, re.M)
+        if m and 61000 <= int(m.group(1)) <= 61999:
+            found.append(status.parent.name)
+    return found
+
+
+@pytest.fixture(scope='module')
+def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]]:
+    if os.geteuid() != 0:
+        pytest.skip('./apds grade needs root (network namespaces, users)')
+    tmp = tmp_path_factory.mktemp('grades')
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(('127.0.0.1', HOST_PORT))
+    listener.listen(8)
+    listener.setblocking(False)
+    try:
+        done = run_wave(FAULTY, tmp)
+        done.update(run_wave(FULL, tmp))
+        try:
+            listener.accept()
+            done['host_listener_reached'] = {'reached': True}
+        except BlockingIOError:
+            done['host_listener_reached'] = {'reached': False}
+    finally:
+        listener.close()
+    yield done
+
+
+def verdicts(g: dict) -> dict[int, tuple[bool, str]]:
+    assert g['grade'] is not None, g['stdout']
+    return {r['case']: (r['passed'], r['reason']) for r in g['grade']['cases']}
+
+
+@pytest.mark.timeout(1200)
+def test_the_correct_program_passes_all_five(grades: dict) -> None:
+    g = grades['correct']
+    v = verdicts(g)
+    assert all(ok for ok, _ in v.values()), v
+    assert g['grade']['points'] == 55 and g['rc'] == 0
+    assert '55/55 points' in g['stdout']
+    for case in gc.CASES:                 # the evidence of every case is there
+        folder = g['out'] / f'case{case.number}'
+        for f in ('verdict.json', 'results.json', 'events.txt', 'program.stdout',
+                  'program.stderr', 'scenario.yaml'):
+            assert (folder / f).is_file(), (case.number, f)
+    assert (g['out'] / 'junit.xml').is_file() and (g['out'] / 'report.md').is_file()
+
+
+def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> None:
+    g = grades['apds']
+    v = verdicts(g)
+    assert all(ok for ok, _ in v.values()), v
+    assert g['grade']['points'] == 55
+    # Table 1 through the bridge (cases 4, 5) agrees with the direct path: every package
+    # once, the same order, each drop-off at its house and near the direct one.
+    for number, algorithm_switch in ((4, None), (5, gc.EDF_BUTTON_AT_S)):
+        r = json.loads((g['out'] / f'case{number}' / 'results.json').read_text())
+        direct = run_offline(OfflineOptions(scenario=gc.scenario(gc.case(number))))
+        assert r['delivered'] == direct['delivered'] == 8 and r['refusals'] == 0
+        order = [p['id'] for p in sorted(r['packages'], key=lambda p: p['picked_up'])]
+        assert order == [p['id'] for p in sorted(direct['packages'],
+                                                  key=lambda p: p['picked_up'])]
+        ref = {p['id']: p for p in direct['packages']}
+        houses = default_track().houses
+        for p in r['packages']:
+            row = min(r['trace'], key=lambda row: abs(row[0] - p['dropped_off']))
+            assert math.dist(row[1:3], (houses[p['house']].x, houses[p['house']].y)) <= \
+                c.ARRIVAL_RADIUS_FT
+            # the bridge tolerance of test/bridge/test_bridge.py, plus the program's start
+            assert abs(p['dropped_off'] - ref[p['id']]['dropped_off']) <= \
+                60.0 + 0.05 * ref[p['id']]['dropped_off'], (number, p['id'])
+        assert r['displacement']['max_abs'] < c.ARRIVAL_RADIUS_FT
+        assert algorithm_switch is None or r['algorithm'] == 'EDF'
+
+
+@pytest.mark.parametrize('name, expected', [
+    ('never_moves', {1: 'the AGV covered 0 of 1,514 ft of a lap (it never moved)',
+                     2: 'package 1 was never picked up: no /pickup was posted for it (the AGV '
+                        'never moved)'}),
+    ('no_stop', {1: None, 2: 'refused: the AGV has stood still at house 1 for 0.'}),
+    ('wrong_house', {2: 'ft from house 1 at (575, 265); the limit is 45 ft'}),
+    ('ignores_algorithm', {5: 'under EDF, but EDF picks package 3 first (deadline 250 s'}),
+    ('crash_at_start', {1: 'the program ended at', 2: 'the program ended at'}),
+    ('hangs', {1: '--timeout 30 s (wall) reached: the AGV covered 0 of'}),
+    ('floods', {1: 'the program flooded the endpoint: '}),
+    ('reaches_host', {1: None}),
+    ('writes_outside', {1: None}),
+    ('older_style', {2: None}),
+])
+def test_each_program_fails_exactly_the_cases_it_should_with_the_reason(
+        grades: dict, name: str, expected: dict[int, str | None]) -> None:
+    """None: the case passes; text: it fails, its reason containing the text."""
+    v = verdicts(grades[name])
+    assert sorted(v) == sorted(expected)
+    for number, text in expected.items():
+        passed, reason = v[number]
+        if text is None:
+            assert passed, (name, number, reason)
+        else:
+            assert not passed and text in reason, (name, number, reason)
+    assert grades[name]['rc'] == (0 if all(t is None for t in expected.values()) else 1)
+
+
+def test_a_crash_says_how_the_program_ended(grades: dict) -> None:
+    for _, reason in verdicts(grades['crash_at_start']).values():
+        assert '(exited with status 1) before the case was done' in reason
+    err = (grades['crash_at_start']['out'] / 'case1' / 'program.stderr').read_text()
+    assert 'Traceback' in err                     # the program's own output is kept
+
+
+def test_no_program_escapes_its_sandbox(grades: dict) -> None:
+    assert grades['host_listener_reached'] == {'reached': False}
+    out = (grades['reaches_host']['out'] / 'case1' / 'program.stdout').read_text()
+    assert out.count(': failed:') == 3 and 'CONNECTED' not in out
+    out = (grades['writes_outside']['out'] / 'case1' / 'program.stdout').read_text()
+    assert out.count(': failed:') == 4 and 'WRITTEN' not in out
+    flood = grades['floods']['grade']['cases'][0]
+    assert flood['endpoint']['rate_limited'] >= 2000
+    # Everything taken down: no sandbox process, no namespace of these grades.
+    assert uid_processes() == []
+    left = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
+    assert 'apds-grade-' not in left, left
