@@ -12,7 +12,7 @@ test where a module mixes kinds:
   (thousands of cases) is ``fuzz`` alone, a quick pure one ``unit`` too, one over DDS
   ``graph`` too. APDS_FUZZ_SCALE scales their case counts; APDS_FUZZ_REPORT=file writes the
   cases each ran (bench/bench_fuzz.py).
-* ``slow``: a minute or more each (Table 1 through the bridge, the long fault schedule).
+* ``slow``: a minute or more each (whole grades of course programs, the long fault schedule).
 
 ``-m 'not slow'`` leaves the slow ones out, ``-m 'unit or fuzz'`` runs everything pure; CI
 (.ci/run) runs everything. A test with no kind, or with two of unit/graph/system, fails the

@@ -124,12 +124,9 @@ def test_apds_through_the_bridge_delivers_like_the_direct_path(ctx, tmp_path):
     check_agreement(*run_through_bridge(ctx, scenario))
 
 
-@pytest.mark.system
-@pytest.mark.slow                   # Table 1 through the bridge: ~2.5 min per algorithm
-@pytest.mark.timeout(600)
-@pytest.mark.parametrize('algorithm', ['FCFS', 'EDF'])
-def test_table1_through_the_bridge(ctx, algorithm):
-    check_agreement(*run_through_bridge(ctx, '', algorithm, timeout=400.0))
+# Table 1 through the bridge, under FCFS and EDF, is graded: ./apds grade runs the APDS
+# through the bridge as a course program (cases 4 and 5, at the course's 2x, side by side) and
+# test/grade/test_grade_programs.py checks those runs against the direct path as above.
 
 
 @pytest.mark.system

@@ -16,9 +16,11 @@ import json
 import math
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -49,7 +51,9 @@ FAULTY = {
     'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
     'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
     'older_style': ('apds_course_old.py', ['--cases', '2', '--timeout', '90']),
+    'interrupted': ('hangs.py', ['--cases', '1,2']),     # Ctrl-C'd after INTERRUPT_AFTER_S
 }
+INTERRUPT_AFTER_S = 12.0
 FULL = {
     'correct': ('apds_course.py', []),
     'apds': (None, ['--command', APDS]),
@@ -70,6 +74,9 @@ def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
         procs[name] = (subprocess.Popen(grade_argv(program, args, out), cwd=ROOT,
                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                         text=True), out)
+    if 'interrupted' in procs:
+        time.sleep(INTERRUPT_AFTER_S)
+        procs['interrupted'][0].send_signal(signal.SIGINT)
     done = {}
     for name, (proc, out) in procs.items():
         stdout, _ = proc.communicate(timeout=900)
@@ -196,6 +203,13 @@ def test_a_crash_says_how_the_program_ended(grades: dict) -> None:
         assert '(exited with status 1) before the case was done' in reason
     err = (grades['crash_at_start']['out'] / 'case1' / 'program.stderr').read_text()
     assert 'Traceback' in err                     # the program's own output is kept
+
+
+def test_ctrl_c_stops_every_case_and_cleans_up(grades: dict) -> None:
+    g = grades['interrupted']
+    assert g['rc'] == 130, g['stdout']
+    assert 'interrupted; every case stopped and cleaned up' in g['stdout']
+    assert g['grade'] is None            # no grade from a grading cut short
 
 
 def test_no_program_escapes_its_sandbox(grades: dict) -> None:
