@@ -27,6 +27,13 @@ from apds_ros2.grade.runner import CaseSpec, spec_json, wall_limit
 from apds_ros2.tools.options import CommandLineError, command_parser, exit_guarded, positive
 
 SHIM_NAME = 'ros_shim.py'
+ROOT = Path(__file__).resolve().parents[2]
+# The project's own APDS as a course program would run: the bridge and the nodes in one
+# process, talking ros_shim HTTP to http://localhost:3000 (the source first on the path, so a
+# worktree sharing another's build runs its own code).
+APDS_COMMAND = (f"bash -c 'source {ROOT}/scripts/env.sh && export PYTHONPATH={ROOT}:$PYTHONPATH"
+                " && exec python -m apds_ros2.tools.cli bridge'")
+APDS_NAME = "the project's APDS through the ros_shim bridge (./apds bridge)"
 MAX_PROGRAM_BYTES = 20 * 1024 * 1024    # a submission folder larger than this is refused
 STOP_WAIT_S = 20.0                       # wall s a case process has to clean up when stopped
 
@@ -58,6 +65,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
             '  ./apds grade submissions/*/ --out grades one summary table and summary.csv\n'
             '  ./apds grade --cases 1,2 --timeout 60 my_apds.py\n'
             '  ./apds grade --command "java -jar apds.jar"      a program in any language\n'
+            "  ./apds grade --apds                      this project's APDS, as a reference\n"
             '\ncases: 1 a full lap (10), 2 one package (10), 3 one, back, another (5),\n'
             '       4 Table 1 in FCFS order (15), 5 Table 1 in EDF order (15)\n'
             'exit status: 0 every case run passed, 1 some failed, 2 a refused command line.\n'
@@ -67,6 +75,9 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--command', default='',
                    help='grade a shell command instead (run in the same sandbox, from an empty '
                         'scratch folder)')
+    p.add_argument('--apds', action='store_true',
+                   help="grade this project's own APDS, through the ros_shim bridge, as a "
+                        'course program (a reference: it passes all five)')
     p.add_argument('--entry', default='',
                    help="the file to run in a folder PROGRAM (default: the folder's only .py "
                         f'besides {SHIM_NAME}, or main.py)')
@@ -87,8 +98,10 @@ def _label(text: str) -> str:
 
 def submissions(args: argparse.Namespace) -> list[Submission]:
     """The programs named, each checked now (a CommandLineError names what is wrong)."""
-    if args.command and args.programs:
-        raise CommandLineError('--command: give either a command or PROGRAMs, not both')
+    if sum(map(bool, (args.command, args.programs, args.apds))) > 1:
+        raise CommandLineError('give one of PROGRAMs, --command CMD or --apds')
+    if args.apds:
+        return [Submission(name=APDS_NAME, label='apds', command=APDS_COMMAND)]
     if args.command:
         return [Submission(name=args.command, label='command', command=args.command)]
     if not args.programs:
