@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import threading
 from typing import Any
 
 from ros_shim import rospy, std_msgs
@@ -58,7 +57,6 @@ class CourseApds:
     style = 'later'
 
     def __init__(self) -> None:
-        self.lock = threading.Lock()
         self.t: float | None = None
         self.x = self.y = self.theta = self.e = None
         self.queue: list[dict[str, Any]] = []
@@ -90,14 +88,21 @@ class CourseApds:
         for topic in ('/pickup', '/delivered'):
             self.pub[topic] = rospy.Publisher(topic, std_msgs.Dictionary)
 
+    # A callback that raised would end its subscriber for good (the course shim's rule), so
+    # each one keeps the last good value when a reading makes no sense.
     def setter(self, attr: str) -> Any:
         def store(value: Any) -> None:
-            setattr(self, attr, float(value))
+            if isinstance(value, (int, float)) and math.isfinite(value):
+                setattr(self, attr, float(value))
         return store
 
     def on_queue(self, value: Any) -> None:
-        queue = json.loads(value) if isinstance(value, str) else value
-        self.queue = [json.loads(p) if isinstance(p, str) else p for p in queue]
+        try:
+            queue = json.loads(value) if isinstance(value, str) else value
+            entries = [json.loads(p) if isinstance(p, str) else p for p in queue]
+            self.queue = [p for p in entries if isinstance(p, dict) and 'id' in p]
+        except (TypeError, ValueError):
+            pass
 
     def on_algorithm(self, value: Any) -> None:
         name = str(value).strip().upper()
@@ -105,7 +110,8 @@ class CourseApds:
             self.algorithm = 'EDF' if name == 'EDF' else 'FCFS'
 
     def on_time(self, value: Any) -> None:
-        self.t = float(value)
+        if isinstance(value, (int, float)) and math.isfinite(value):
+            self.t = float(value)
 
     def publish(self, topic: str, value: Any) -> None:
         if isinstance(value, dict):
