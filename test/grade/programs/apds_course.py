@@ -3,15 +3,16 @@
 Drives the track counter-clockwise always (the way the AGV leaves the pickup; it never turns
 round), 30 ft/s on the road: it steers its heading at a point of the road ahead (waypoints
 read off the course's Figure 7, every 25 ft) and slows down when e(t) says it is off the
-middle. At the pickup
-station it picks the next package by the algorithm /algorithm names (FCFS: the earliest id;
-EDF: the earliest deadline, then id), drives to its house, stops, stands still its
-delivery_time (simulation seconds from /time) and a margin, reports /delivered, waits until
-the queue drops the package, and drives on round to the pickup station. An empty queue: it
-waits there. It reacts to readings (a new /time is a control step), never to its own sleeps,
-so a slow machine only makes it late, not lost.
+middle. At the pickup station it picks the next package by the algorithm /algorithm names
+at that moment (FCFS: the earliest id, the queue having no arrival time; EDF: the earliest
+deadline, then id), drives to its house, stops, stands still its delivery_time (simulation
+seconds from /time) and a margin, reports /delivered, waits until the queue drops the
+package, and drives on round to the pickup station. An empty queue: it waits there. It
+reacts to readings (a new /time is a control step), never to its own sleeps, so a slow
+machine only makes it late, not lost.
 
-The faulty test programs subclass ``CourseApds`` and change one hook each.
+The faulty test programs subclass ``CourseApds`` and change one hook each: ``connect``,
+``step``, ``choose``, ``house_location``, ``at_house``.
 """
 
 from __future__ import annotations
@@ -53,8 +54,6 @@ RETRIES = 3           # /delivered posts before giving up and driving on
 
 class CourseApds:
     """AGV + scheduler + delivery in one state machine, run from ``step`` per new /time."""
-
-    style = 'later'
 
     def __init__(self) -> None:
         self.t: float | None = None

@@ -8,8 +8,6 @@ from ros_shim import rospy
 
 
 class OldStyleApds(CourseApds):
-    style = 'older'
-
     def connect(self) -> None:
         for topic, attr in (('/AGVxPosition', 'x'), ('/AGVyPosition', 'y'),
                             ('/AGVanglePosition', 'theta'), ('/displacement', 'e')):
