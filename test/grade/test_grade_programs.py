@@ -36,9 +36,6 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 PROGRAMS = Path(__file__).resolve().parent / 'programs'
 HOST_PORT = 39217            # reaches_host.py tries the host's loopback here
-APDS = (f"bash -c 'source {ROOT}/scripts/env.sh && export PYTHONPATH={ROOT}:$PYTHONPATH "
-        "&& exec python -m apds_ros2.tools.cli bridge'")
-
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
@@ -56,7 +53,7 @@ FAULTY = {
 INTERRUPT_AFTER_S = 12.0
 FULL = {
     'correct': ('apds_course.py', []),
-    'apds': (None, ['--command', APDS]),
+    'apds': (None, ['--apds']),
 }
 
 

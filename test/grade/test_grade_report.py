@@ -65,7 +65,7 @@ def test_which_file_a_folder_runs(tmp_path: Path) -> None:
     one.mkdir()
     (one / 'ros_shim.py').write_text('')
     (one / 'apds.py').write_text('')
-    args = type('A', (), {'command': '', 'programs': [str(one)], 'entry': ''})()
+    args = type('A', (), {'command': '', 'programs': [str(one)], 'entry': '', 'apds': False})()
     [sub] = submissions(args)
     assert sub.entry == 'apds.py' and sub.whole
     (one / 'helper.py').write_text('')
@@ -84,7 +84,8 @@ def test_which_file_a_folder_runs(tmp_path: Path) -> None:
     (['--cases', '1,9', 'x.py'], 'no case 9: the cases are 1-5'),
     (['--cases', 'all', 'x.py'], '--cases: a comma-separated list'),
     (['--timeout', '-3', 'x.py'], '--timeout'),
-    (['--command', 'true', 'x.py'], 'either a command or PROGRAMs'),
+    (['--command', 'true', 'x.py'], 'give one of PROGRAMs, --command CMD or --apds'),
+    (['--apds', 'x.py'], 'give one of PROGRAMs, --command CMD or --apds'),
     (['README.md'], 'README.md: not a .py file'),
 ])
 def test_bad_command_lines_get_one_line_and_status_2(argv: list[str], says: str) -> None:
