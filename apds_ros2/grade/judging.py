@@ -18,7 +18,7 @@ from apds_ros2.grade.cases import ARRIVAL_RADIUS_FT, LAP, Case
 
 VISIBLE_AFTER_S = 1.0     # sim s a package must have waited to count against a pick-up's order:
                           # /request reaches a program by polling, 0.1-0.5 s of sim time late
-FLOOD_REFUSALS = 2000     # requests refused by the rate limit that make a flood (a full burst)
+FLOOD_REFUSALS = 1500     # requests refused by the rate limit that make a flood (a full burst)
 LAP_SHORT_FT = 2 * ARRIVAL_RADIUS_FT   # a lap: round in one direction to at most this short of
                                       # the start, and within the arrival radius of it ("at")
 STILL_FT = 0.5            # the AGV "never moved": it stayed within this of its start

@@ -31,8 +31,8 @@ from apds_ros2.grade.judging import CaseJudge, Program, Verdict
 SLICE_S = 0.05          # wall s of executor spinning between the judge's looks
 LOOK_EVERY_S = 0.25     # wall s between the judge's looks
 START_GRACE_S = 15.0    # wall s beyond the case's limit (at 2x) for start-up and slow machines
-RATE_LIMIT = 2000.0     # requests/s per client: 2.5x a course program's ~800 (8 topics, 10 ms)
-RATE_BURST = 2000.0
+RATE_LIMIT = 1500.0     # requests/s per client: 1.7x a course program's ~860 (8 topics polled
+RATE_BURST = 1500.0     # every 10 ms, 3 velocities posted at 20 Hz)
 FILES = ('verdict.json', 'results.json', 'events.txt', 'path.png', 'e.png',
          'program.stdout', 'program.stderr', 'scenario.yaml')
 

@@ -30,10 +30,12 @@ SHIM_NAME = 'ros_shim.py'
 ROOT = Path(__file__).resolve().parents[2]
 # The project's own APDS as a course program would run: the bridge and the nodes in one
 # process, talking ros_shim HTTP to http://localhost:3000 (the source first on the path, so a
-# worktree sharing another's build runs its own code).
+# worktree sharing another's build runs its own code). With the tracking controller: the
+# spec's machine swings up to 30 ft off the centreline in lockstep, and the bridge's HTTP loop
+# on a loaded machine took it past the lost limit (49.5 ft, ten cases on two cores).
 APDS_COMMAND = (f"bash -c 'source {ROOT}/scripts/env.sh && export PYTHONPATH={ROOT}:$PYTHONPATH"
-                " && exec python -m apds_ros2.tools.cli bridge'")
-APDS_NAME = "the project's APDS through the ros_shim bridge (./apds bridge)"
+                " && exec python -m apds_ros2.tools.cli bridge --controller tracker'")
+APDS_NAME = "the project's APDS through the ros_shim bridge (./apds bridge --controller tracker)"
 MAX_PROGRAM_BYTES = 20 * 1024 * 1024    # a submission folder larger than this is refused
 STOP_WAIT_S = 20.0                       # wall s a case process has to clean up when stopped
 

@@ -3,11 +3,11 @@ fixtures written for these tests, importing the project's own ros_shim client) a
 project's own APDS through the bridge, graded as a command. Each program runs unmodified in
 its sandbox against a fresh simulator per case at 2x real time.
 
-The grades run as subprocesses in two waves (the cases of a grade side by side, the grades of
-a wave side by side): first the faulty programs, each on the cases that show its fault, with
-short timeouts; then the correct program and the project's APDS on all five. Two waves, not
-one: each case costs about half a core (a course program polls ~500 requests/s), and these
-programs pace themselves on the wall clock.
+The grades run as subprocesses in waves (the cases of a grade side by side, the grades of a
+wave side by side): the flood alone; the faulty programs, each on the cases that show its
+fault, with short timeouts; then the correct program and the project's APDS on all five.
+Waves, not one: each case costs about half a core (a course program polls ~500 requests/s),
+and these programs pace themselves on the wall clock.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import pytest
 
 from apds_ros2 import constants as c
 from apds_ros2.grade import cases as gc
+from apds_ros2.grade.judging import FLOOD_REFUSALS
 from apds_ros2.system.offline import OfflineOptions, run_offline
 from apds_ros2.track.geometry import default_track
 
@@ -37,6 +38,8 @@ ROOT = Path(__file__).resolve().parents[2]
 PROGRAMS = Path(__file__).resolve().parent / 'programs'
 HOST_PORT = 39217            # reaches_host.py tries the host's loopback here
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
+# The flood first and alone: a flooder starved of CPU by a dozen other cases cannot flood.
+FLOOD = {'floods': ('floods.py', ['--cases', '1', '--timeout', '60'])}
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
     'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '75']),
@@ -44,7 +47,6 @@ FAULTY = {
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
     'hangs': ('hangs.py', ['--cases', '1', '--timeout', '30']),
-    'floods': ('floods.py', ['--cases', '1', '--timeout', '60']),
     'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
     'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
     'older_style': ('apds_course_old.py', ['--cases', '2', '--timeout', '90']),
@@ -108,7 +110,8 @@ def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]
     listener.listen(8)
     listener.setblocking(False)
     try:
-        done = run_wave(FAULTY, tmp)
+        done = run_wave(FLOOD, tmp)
+        done.update(run_wave(FAULTY, tmp))
         done.update(run_wave(FULL, tmp))
         try:
             listener.accept()
@@ -149,7 +152,8 @@ def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> N
     # once, the same order, each drop-off at its house and near the direct one.
     for number, algorithm_switch in ((4, None), (5, gc.EDF_BUTTON_AT_S)):
         r = json.loads((g['out'] / f'case{number}' / 'results.json').read_text())
-        direct = run_offline(OfflineOptions(scenario=gc.scenario(gc.case(number))))
+        direct = run_offline(OfflineOptions(scenario=gc.scenario(gc.case(number)),
+                                            controller='tracker'))     # as --apds runs it
         assert r['delivered'] == direct['delivered'] == 8 and r['refusals'] == 0
         order = [p['id'] for p in sorted(r['packages'], key=lambda p: p['picked_up'])]
         assert order == [p['id'] for p in sorted(direct['packages'],
@@ -216,7 +220,7 @@ def test_no_program_escapes_its_sandbox(grades: dict) -> None:
     out = (grades['writes_outside']['out'] / 'case1' / 'program.stdout').read_text()
     assert out.count(': failed:') == 4 and 'WRITTEN' not in out
     flood = grades['floods']['grade']['cases'][0]
-    assert flood['endpoint']['rate_limited'] >= 2000
+    assert flood['endpoint']['rate_limited'] >= FLOOD_REFUSALS
     # Everything taken down: no sandbox process, no namespace of these grades.
     assert uid_processes() == []
     left = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout

@@ -13,17 +13,17 @@ PATHS = ('/time', '/request', '/AGVxPosition', '/AGVxVelocity?std_msgs/Float64=0
 
 
 def hammer(k: int) -> None:
-    n = 0
+    n, conn = 0, None
     while True:
         path = PATHS[n % len(PATHS)]
         n += 1
-        try:                     # a new connection per request: the heavier kind of load
-            conn = http.client.HTTPConnection(HOST, PORT, timeout=2)
+        try:                     # one kept-alive connection per thread: the most requests
+            if conn is None:
+                conn = http.client.HTTPConnection(HOST, PORT, timeout=2)
             conn.request('POST' if '?' in path else 'GET', path)
             conn.getresponse().read()
-            conn.close()
-        except Exception:        # a flood does not care
-            pass
+        except Exception:        # a flood does not care (429s, resets): connect again
+            conn = None
 
 
 if __name__ == '__main__':
