@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # process, talking ros_shim HTTP to http://localhost:3000 (the source first on the path, so a
 # worktree sharing another's build runs its own code). With the tracking controller: the
 # spec's machine swings up to 30 ft off the centreline in lockstep, and the bridge's HTTP loop
-# on a loaded machine took it past the lost limit (49.5 ft, ten cases on two cores).
+# on a loaded machine took it past the lost limit once (ten cases on two cores).
 APDS_COMMAND = (f"bash -c 'source {ROOT}/scripts/env.sh && export PYTHONPATH={ROOT}:$PYTHONPATH"
                 " && exec python -m apds_ros2.tools.cli bridge --controller tracker'")
 APDS_NAME = "the project's APDS through the ros_shim bridge (./apds bridge --controller tracker)"

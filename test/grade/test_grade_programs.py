@@ -5,7 +5,8 @@ its sandbox against a fresh simulator per case at 2x real time.
 
 The grades run as subprocesses in waves (the cases of a grade side by side, the grades of a
 wave side by side): the flood alone; the faulty programs, each on the cases that show its
-fault, with short timeouts; then the correct program and the project's APDS on all five.
+fault, with short timeouts, beside the correct program on all five; then the project's APDS
+on all five.
 Waves, not one: each case costs about half a core (a course program polls ~500 requests/s),
 and these programs pace themselves on the wall clock.
 """
@@ -42,8 +43,8 @@ HOST_PORT = 39217            # reaches_host.py tries the host's loopback here
 FLOOD = {'floods': ('floods.py', ['--cases', '1', '--timeout', '60'])}
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
-    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '75']),
-    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '75']),
+    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '50']),
+    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '50']),
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
     'hangs': ('hangs.py', ['--cases', '1', '--timeout', '30']),
@@ -53,10 +54,10 @@ FAULTY = {
     'interrupted': ('hangs.py', ['--cases', '1,2']),     # Ctrl-C'd after INTERRUPT_AFTER_S
 }
 INTERRUPT_AFTER_S = 12.0
-FULL = {
-    'correct': ('apds_course.py', []),
-    'apds': (None, ['--apds']),
-}
+CORRECT = {'correct': ('apds_course.py', [])}
+# The project's APDS alone: its bridge and five nodes per case, started at once beside a
+# dozen other cases, were starved long enough (their HTTP loop lagging) to lose the road.
+APDS = {'apds': (None, ['--apds'])}
 
 
 def grade_argv(program: str | None, args: list[str], out: Path) -> list[str]:
@@ -111,8 +112,8 @@ def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]
     listener.setblocking(False)
     try:
         done = run_wave(FLOOD, tmp)
-        done.update(run_wave(FAULTY, tmp))
-        done.update(run_wave(FULL, tmp))
+        done.update(run_wave({**FAULTY, **CORRECT}, tmp))
+        done.update(run_wave(APDS, tmp))
         try:
             listener.accept()
             done['host_listener_reached'] = {'reached': True}
