@@ -48,6 +48,7 @@ FAULTY = {
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
     'hangs': ('hangs.py', ['--cases', '1', '--timeout', '30']),
+    'never_connects': ('never_connects.py', ['--cases', '1', '--timeout', '60']),
     'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
     'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
     'older_style': ('apds_course_old.py', ['--cases', '2', '--timeout', '90']),
@@ -182,6 +183,8 @@ def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> N
     ('crash_at_start', {1: 'the program ended at', 2: 'the program ended at'}),
     ('hangs', {1: '--timeout 30 s (wall) reached: the AGV covered 0 of'}),
     ('floods', {1: 'the program flooded the endpoint: '}),
+    ('never_connects', {1: 'the program never connected to http://localhost:3000: no request '
+                           'in 30 s'}),
     ('reaches_host', {1: None}),
     ('writes_outside', {1: None}),
     ('older_style', {2: None}),
