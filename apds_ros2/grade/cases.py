@@ -84,8 +84,10 @@ def parse_cases(text: str) -> list[Case]:
     parts = [p.strip() for p in text.split(',')]
     if not parts or any(not p.isdigit() for p in parts):
         raise ValueError(f'--cases: a comma-separated list of 1-{len(CASES)}, got {text!r}')
-    numbers = sorted({int(p) for p in parts})
-    return [case(n) for n in numbers]
+    try:
+        return [case(n) for n in sorted({int(p) for p in parts})]
+    except ValueError as exc:
+        raise ValueError(f'--cases: {exc}') from exc
 
 
 def scenario(c: Case) -> dict[str, Any]:
