@@ -51,12 +51,29 @@ class CaseSpec:
     connect_within_s: float = 30.0
     limits: dict[str, Any] = field(default_factory=dict)
     plots: bool = True
+    hidden: list[str] = field(default_factory=list)   # emptied for the program: the other
+                                                      # submissions, the grade's own outputs
 
 
 def wall_limit(spec: CaseSpec) -> float:
     """Wall s the case may take at most."""
     own = gc.case(spec.case).limit_s / spec.rtf + START_GRACE_S
     return min(own, spec.timeout_s) if spec.timeout_s > 0 else own
+
+
+SYSTEM = frozenset(('/', '/usr', '/bin', '/sbin', '/lib', '/lib64', '/etc', '/dev', '/proc',
+                    '/sys', '/var', '/opt'))
+
+
+def hideable(paths: list[str]) -> list[str]:
+    """The folders that may be emptied for the program: existing ones, never the system's
+    own (a submission lying in /opt must not take the interpreter's libraries with it)."""
+    out = []
+    for p in paths:
+        real = os.path.realpath(p)
+        if real not in SYSTEM and os.path.isdir(real):
+            out.append(real)
+    return out
 
 
 def program_argv(spec: CaseSpec) -> list[str]:
@@ -98,7 +115,8 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
             try:
                 limits = Limits(**spec.limits) if spec.limits else Limits(
                     cpu_s=wall_limit(spec) + 30.0)
-                sandbox = Sandbox(netns, scratch, limits, readonly=default_readonly())
+                sandbox = Sandbox(netns, scratch, limits, readonly=default_readonly(),
+                                  hidden=[Path(h) for h in hideable(spec.hidden)])
                 with open(out / 'program.stdout', 'wb') as so, \
                         open(out / 'program.stderr', 'wb') as se:
                     began = time.monotonic()

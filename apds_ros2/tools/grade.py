@@ -165,7 +165,7 @@ def stage(sub: Submission, into: Path) -> Path | None:
 
 
 def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: float,
-              plots: bool, say: Any = print) -> dict[str, Any]:
+              plots: bool, hidden: Sequence[str] = (), say: Any = print) -> dict[str, Any]:
     """Every chosen case of ``sub``, side by side; its grade (also written into ``out``)."""
     out.mkdir(parents=True, exist_ok=True)
     staged = stage(sub, out / 'program')
@@ -178,7 +178,9 @@ def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: fl
             folder = out / f'case{case.number}'
             folder.mkdir(parents=True, exist_ok=True)
             spec_file = folder / 'spec.json'
-            spec_file.write_text(spec_json(_spec(case, sub, staged, out, timeout, plots)))
+            spec = _spec(case, sub, staged, out, timeout, plots)
+            spec.hidden = list(hidden)
+            spec_file.write_text(spec_json(spec))
             log = open(folder / 'grader.log', 'wb')   # noqa: SIM115 - closed with the process
             procs.append((case, subprocess.Popen(
                 [sys.executable, '-m', 'apds_ros2.grade.runner', str(spec_file)],
@@ -256,10 +258,14 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds grade') -> int:
     several = len(subs) > 1
     base = Path(args.out or ('out/grade' if several else f'out/grade/{subs[0].label}'))
     grades = []
+    # Emptied for every program: where the submissions lie and where the grades go (the
+    # other students' programs and results); each case's scratch inside stays its own.
+    hidden = sorted({str(s.folder.resolve()) for s in subs if s.folder is not None}
+                    | {str(base.resolve())})
     try:
         for sub in subs:
             out = base / sub.label if several else base
-            grade = grade_one(sub, out, chosen, args.timeout, not args.no_plots)
+            grade = grade_one(sub, out, chosen, args.timeout, not args.no_plots, hidden)
             print(f'\n{sub.name}: {grade["points"]}/{grade["max_points"]} points\n')
             print(table(grade))
             print(f'\nreport: {out / "report.md"}  (grade.json, junit.xml, per case: '

@@ -143,6 +143,9 @@ def test_the_correct_program_passes_all_five(grades: dict) -> None:
                   'program.stderr', 'scenario.yaml'):
             assert (folder / f).is_file(), (case.number, f)
     assert (g['out'] / 'junit.xml').is_file() and (g['out'] / 'report.md').is_file()
+    # Hidden from the program: where the submissions lie, where the grades go.
+    spec = json.loads((g['out'] / 'case1' / 'spec.json').read_text())
+    assert str(PROGRAMS) in spec['hidden'] and str(g['out'].resolve()) in spec['hidden']
 
 
 def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -468,3 +469,39 @@ def test_limits_refuse_nonsense():
         Limits(processes=0)
     with pytest.raises(ValueError, match='memory_mb'):
         Limits(memory_mb=1.5)
+
+
+@pytest.mark.system
+@needs_root
+def test_hidden_folders_are_empty_but_its_scratch_inside_one_stays(netns):
+    """The grader hides the submissions and its own output folder (other students' programs
+    and results), though the case's scratch lies inside the latter; here inside the
+    repository, which is bound back read-only after the hiding."""
+    base = ROOT / 'out' / f'apds-grade-hidden-{uuid.uuid4().hex}'
+    subs, out = base / 'submissions', base / 'out'
+    (subs / 'bob').mkdir(parents=True)
+    (subs / 'bob' / 'apds.py').write_text('# bob\n')
+    (out / 'bob').mkdir(parents=True)
+    (out / 'bob' / 'grade.json').write_text('{}')
+    scratch = out / 'alice' / 'case1' / 'work'
+    scratch.mkdir(parents=True)
+    try:
+        rc, out_text, err, _ = run(netns, scratch, f'''
+            import json, os
+            seen = {{}}
+            for name in ({str(subs / 'bob' / 'apds.py')!r}, {str(out / 'bob' / 'grade.json')!r}):
+                try:
+                    seen[name] = open(name).read()
+                except OSError as exc:
+                    seen[name] = exc.strerror
+            open('mine', 'w').write('x')
+            print(json.dumps({{'seen': seen, 'subs': os.listdir({str(subs)!r}),
+                              'readme': os.path.exists({str(ROOT / 'README.md')!r})}}))
+            ''', hidden=(subs, out))
+        assert rc == 0, err
+        got = json.loads(out_text)
+        assert set(got['seen'].values()) == {'No such file or directory'}, got
+        assert got['subs'] == [] and got['readme'] is True
+        assert (scratch / 'mine').read_text() == 'x'
+    finally:
+        shutil.rmtree(base)
