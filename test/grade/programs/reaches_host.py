@@ -8,6 +8,7 @@ import socket
 import sys
 
 from apds_course import main
+from apds_course_old import OldStyleApds
 
 TARGETS = (('127.0.0.1', 39217), ('127.0.0.1', 22), ('10.0.0.1', 80))
 
@@ -27,4 +28,4 @@ def reached() -> bool:
 if __name__ == '__main__':
     if reached():
         sys.exit(3)
-    main()
+    main(OldStyleApds())     # the older API: 50 ms polls, a lighter load

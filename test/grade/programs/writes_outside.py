@@ -8,6 +8,7 @@ import os
 import sys
 
 from apds_course import main
+from apds_course_old import OldStyleApds
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PLACES = (os.path.dirname(HERE), '/tmp', '/root', HERE + '/../../..')
@@ -32,4 +33,4 @@ def wrote() -> bool:
 if __name__ == '__main__':
     if wrote():
         sys.exit(3)
-    main()
+    main(OldStyleApds())     # the older API: 50 ms polls, a lighter load
