@@ -33,6 +33,7 @@ class Program:
     requests: int = 0         # requests the endpoint answered
     rate_limited: int = 0     # requests it refused for the rate limit
     wall_s: float = 0.0       # wall s since the program started
+    silent_s: float = 0.0     # wall s since its last request (a course program polls always)
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,7 @@ class CaseJudge:
     case: Case
     rate_limit: float = 0.0           # the endpoint's requests/s per client, for the reason
     connect_within_s: float = 30.0    # wall s a program has to send its first request
+    silent_within_s: float = 20.0     # wall s without a request that make a program hung
     progress: float = 0.0             # ft along the centreline, signed (+: increasing s)
     _s: float | None = None
     _segment: int | None = None
@@ -81,6 +83,11 @@ class CaseJudge:
             return self._fail(world, t, 'the program never connected to '
                                         'http://localhost:3000: no request in '
                                         f'{self.connect_within_s:g} s')
+        if program.requests and program.running and program.silent_s >= self.silent_within_s:
+            return self._fail(world, t, f'the program hangs: it is running but has sent no '
+                                        f'request for {self.silent_within_s:g} s (by {t:.1f} s; '
+                                        'a course program polls its subscriptions always): '
+                                        f'{self._short(world)}')
         if not program.running:
             return self._fail(world, t, f'the program ended at {t:.1f} s ({program.exit}) '
                                         f'before the case was done: {self._short(world)}')

@@ -181,6 +181,7 @@ def _watch(spec: CaseSpec, case: gc.Case, sim: Any, shim: Any, executor: Any, pr
     started = time.monotonic()
     limit = wall_limit(spec)
     next_look = started
+    heard, heard_at = 0, started        # the request count, and when it last grew
     while True:
         executor.spin_until_future_complete(never, timeout_sec=SLICE_S)
         now = time.monotonic()
@@ -189,10 +190,12 @@ def _watch(spec: CaseSpec, case: gc.Case, sim: Any, shim: Any, executor: Any, pr
         next_look = now + LOOK_EVERY_S
         code = proc.poll()
         stats = shim.stats()
+        if stats['requests'] != heard:
+            heard, heard_at = stats['requests'], now
         program = Program(running=code is None,
                           exit='' if code is None else sandbox.describe_exit(code),
                           requests=stats['requests'], rate_limited=stats['rate_limited'],
-                          wall_s=now - started)
+                          wall_s=now - started, silent_s=now - heard_at)
         verdict = judge.observe(sim.world, program)
         if verdict is not None:
             return verdict, judge

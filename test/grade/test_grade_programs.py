@@ -47,7 +47,7 @@ FAULTY = {
     'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '50']),
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
-    'hangs': ('hangs.py', ['--cases', '1', '--timeout', '30']),
+    'hangs': ('hangs.py', ['--cases', '1', '--timeout', '50']),
     'never_connects': ('never_connects.py', ['--cases', '1', '--timeout', '60']),
     'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
     'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
@@ -184,7 +184,7 @@ def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> N
     ('wrong_house', {2: 'ft from house 1 at (575, 265); the limit is 45 ft'}),
     ('ignores_algorithm', {5: 'under EDF, but EDF picks package 3 first (deadline 250 s'}),
     ('crash_at_start', {1: 'the program ended at', 2: 'the program ended at'}),
-    ('hangs', {1: '--timeout 30 s (wall) reached: the AGV covered 0 of'}),
+    ('hangs', {1: 'the program hangs: it is running but has sent no request for 20 s'}),
     ('floods', {1: 'the program flooded the endpoint: '}),
     ('never_connects', {1: 'the program never connected to http://localhost:3000: no request '
                            'in 30 s'}),

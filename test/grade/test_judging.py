@@ -147,7 +147,7 @@ def test_lost_ends_any_case_with_when_and_how_far() -> None:
     assert 'beyond 49.4 ft' in v.reason and v.time < 10.0
 
 
-def test_the_program_ending_flooding_or_never_connecting_fails_with_its_reason() -> None:
+def test_the_program_ending_flooding_hanging_or_never_connecting_fails_with_its_reason() -> None:
     case = gc.case(2)
     w = world_with(case)
     v = CaseJudge(case).observe(w, Program(running=False, exit='exited with status 1',
@@ -160,6 +160,12 @@ def test_the_program_ending_flooding_or_never_connecting_fails_with_its_reason()
     assert v is not None and v.reason.startswith(
         f'the program flooded the endpoint: {FLOOD_REFUSALS:,} requests refused by its rate '
         'limit (2,000 requests/s)')
+    v = CaseJudge(case, silent_within_s=20.0).observe(w, Program(
+        running=True, requests=300, wall_s=40.0, silent_s=20.0))
+    assert v is not None and v.reason.startswith(
+        'the program hangs: it is running but has sent no request for 20 s (by 0.0 s')
+    assert CaseJudge(case).observe(w, Program(running=True, requests=300, wall_s=40.0,
+                                              silent_s=19.0)) is None
     judge = CaseJudge(case, connect_within_s=20.0)
     assert judge.observe(w, Program(running=True, requests=0, wall_s=19.0)) is None
     v = judge.observe(w, Program(running=True, requests=0, wall_s=20.0))
