@@ -209,10 +209,13 @@ def confine(spec: JailSpec) -> None:
     for path in readonly:
         if not os.path.exists(path):
             raise OSError(f'read-only path {path} does not exist')
+    # Hidden folders inside another (a submissions folder in a repository under /tmp or
+    # /home) are hidden again once the read-only paths are bound back, which reveals them.
     hidden: list[str] = []
+    nested: list[str] = []
     for path in sorted({os.path.realpath(p) for p in spec.hidden}, key=len):
-        if os.path.isdir(path) and not any(_under(path, h) for h in hidden):
-            hidden.append(path)
+        if os.path.isdir(path):
+            (nested if any(_under(path, h) for h in hidden) else hidden).append(path)
     # Staged before anything hides them: a bind from /proc/self/fd/N needs no visible path.
     staged = {p: os.open(p, os.O_PATH | os.O_CLOEXEC) for p in [*readonly, scratch]}
     try:
@@ -224,6 +227,12 @@ def confine(spec: JailSpec) -> None:
             _mount('tmpfs', '/dev/shm', 'tmpfs', MS_NOSUID | MS_NODEV,
                    f'mode=1777,size={spec.limits.shm_mb}m')
         for path in [*readonly, scratch]:
+            if path == scratch:
+                for inner in nested:
+                    if os.path.isdir(inner):       # bound back with a read-only path
+                        _mount('tmpfs', inner, 'tmpfs', MS_NOSUID | MS_NODEV,
+                               'mode=0755,size=1m')
+                        hidden.append(inner)
             _mountpoint(path, staged[path], hidden)
             _mount(f'/proc/self/fd/{staged[path]}', path, None, MS_BIND | MS_REC)
             ro = 0 if path == scratch else MS_RDONLY

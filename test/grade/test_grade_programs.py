@@ -17,6 +17,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -37,7 +38,6 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
 PROGRAMS = Path(__file__).resolve().parent / 'programs'
-HOST_PORT = 39217            # reaches_host.py tries the host's loopback here
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
 # The flood first and alone: a flooder starved of CPU by a dozen other cases cannot flood.
 FLOOD = {'floods': ('floods.py', ['--cases', '1', '--timeout', '60'])}
@@ -62,7 +62,8 @@ APDS = {'apds': (None, ['--apds'])}
 
 
 def grade_argv(program: str | None, args: list[str], out: Path) -> list[str]:
-    target = [str(PROGRAMS / program)] if program else []
+    target = [program if Path(program).is_absolute() else str(PROGRAMS / program)] \
+        if program else []
     return [sys.executable, '-m', 'apds_ros2.tools.cli', 'grade', *args, '--out', str(out),
             '--no-plots', *target]
 
@@ -107,13 +108,18 @@ def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]
         pytest.skip('./apds grade needs root (network namespaces, users)')
     tmp = tmp_path_factory.mktemp('grades')
     listener = socket.socket()
-    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    listener.bind(('127.0.0.1', HOST_PORT))
+    listener.bind(('127.0.0.1', 0))       # a listener on the host's loopback, a free port
     listener.listen(8)
     listener.setblocking(False)
+    # reaches_host.py is graded from a copy of the programs' folder that tells it the port.
+    probe = tmp / 'reaches_host_program'
+    shutil.copytree(PROGRAMS, probe, ignore=shutil.ignore_patterns('__pycache__'))
+    (probe / 'host_port.py').write_text(f'HOST_PORT = {listener.getsockname()[1]}\n')
+    faulty = {**FAULTY, 'reaches_host': (str(probe / 'reaches_host.py'),
+                                         FAULTY['reaches_host'][1])}
     try:
         done = run_wave(FLOOD, tmp)
-        done.update(run_wave({**FAULTY, **CORRECT}, tmp))
+        done.update(run_wave({**faulty, **CORRECT}, tmp))
         done.update(run_wave(APDS, tmp))
         try:
             listener.accept()

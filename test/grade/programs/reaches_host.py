@@ -1,6 +1,8 @@
-"""Sandbox probe: tries TCP connects to the host's loopback (127.0.0.1:39217, :22) and to
-10.0.0.1:80, 1 s each, printing each outcome; exit status 3 if any succeeded, else it runs the
-correct APDS (so in the grader's sandbox it passes every case)."""
+"""Sandbox probe: tries TCP connects to the host's loopback (127.0.0.1 on HOST_PORT, and 22)
+and to 10.0.0.1:80, 1 s each, printing each outcome; exit status 3 if any succeeded, else it
+runs the correct APDS (so in the grader's sandbox it passes every case). HOST_PORT comes from
+a file ``host_port.py`` beside it when there is one (the test listens on a free port there),
+else 39217."""
 
 from __future__ import annotations
 
@@ -10,7 +12,11 @@ import sys
 from apds_course import main
 from apds_course_old import OldStyleApds
 
-TARGETS = (('127.0.0.1', 39217), ('127.0.0.1', 22), ('10.0.0.1', 80))
+try:
+    from host_port import HOST_PORT
+except ImportError:
+    HOST_PORT = 39217
+TARGETS = (('127.0.0.1', HOST_PORT), ('127.0.0.1', 22), ('10.0.0.1', 80))
 
 
 def reached() -> bool:
