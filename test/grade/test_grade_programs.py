@@ -105,7 +105,8 @@ def uid_processes() -> list[str]:
 @pytest.fixture(scope='module')
 def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]]:
     if os.geteuid() != 0:
-        pytest.skip('./apds grade needs root (network namespaces, users)')
+        pytest.fail('./apds grade needs root (network namespaces, users): run ./apds test as '
+                    'root')
     tmp = tmp_path_factory.mktemp('grades')
     listener = socket.socket()
     listener.bind(('127.0.0.1', 0))       # a listener on the host's loopback, a free port

@@ -47,7 +47,16 @@ def _why_not() -> str | None:
     return None
 
 
-needs_root = pytest.mark.skipif(_why_not() is not None, reason=str(_why_not()))
+@pytest.fixture
+def _root_and_namespaces() -> None:
+    """The sandbox's tests run where ./apds grade runs (as root, with ip netns): anywhere else
+    they fail, saying why, rather than pass unrun."""
+    why = _why_not()
+    if why is not None:
+        pytest.fail(f'{why}: run ./apds test as root')
+
+
+needs_root = pytest.mark.usefixtures('_root_and_namespaces')
 USED_UIDS: list[int] = []
 
 
@@ -267,7 +276,7 @@ def test_fork_bomb_is_capped_and_dies_at_stop(netns, tmp_path):
         proc = box.start([sys.executable, 'prog.py'], o, e)
         born = int(_wait_for_line(out))
         assert 0 < born < 16
-        assert 1 < len(processes_of(box.uid)) <= 16
+        assert len(processes_of(box.uid)) == born + 1     # every child, and the bomb
         box.stop()
         assert not processes_of(box.uid)
         assert box.describe_exit(proc.returncode) == 'killed by SIGTERM (stopped by the grader)'
