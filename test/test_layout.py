@@ -39,7 +39,7 @@ MAY_IMPORT = {
     'bridge': SHARED | {'ecs', 'shim', 'tools'},
     'analysis': SHARED | {'agv', 'scheduler', 'delivery', 'ecs', 'system'},
     'report': SHARED | {'analysis', 'ecs', 'system', 'agv', 'scheduler', 'delivery', 'manager'},
-    'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench'},
+    'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench', 'tools.sim_endpoint'},
     'system': None,     # the runners compose everything
     'tools': None,      # the commands use everything
 }

@@ -142,30 +142,23 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
 
 
 def _simulator(scenario_file: Path, rtf: float, sock: Any) -> tuple[Any, Any, Any, Any]:
+    """The case's simulator and endpoint (serving on ``sock``), in a context of their own,
+    with an executor this process spins itself (the judge reads the World between slices)."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.parameter import Parameter
-
-    from apds_ros2.ecs.node import EcsSimNode
-    from apds_ros2.node_support import make_executor
-    from apds_ros2.shim.server import ShimServerNode
-    from apds_ros2.system.bringup import config_dir
-
-    args = ['grade']
-    params = config_dir() / 'ecs_sim.yaml'
-    if params.is_file():
-        args += ['--ros-args', '--params-file', str(params)]
     from rclpy.signals import SignalHandlerOptions
+
+    from apds_ros2.node_support import make_executor
+    from apds_ros2.tools.sim_endpoint import endpoint_nodes, simulator_args
+
     context = Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    sim = EcsSimNode(context=context, parameter_overrides=[
-        Parameter('mode', value='realtime'), Parameter('real_time_factor', value=float(rtf)),
-        Parameter('scenario_file', value=str(scenario_file)),
-        Parameter('stop_at_end', value=False)])
-    shim = ShimServerNode(context=context, host='127.0.0.1', port=c.SHIM_PORT,
-                          listen_socket=sock, parameter_overrides=[
-                              Parameter('rate_limit', value=RATE_LIMIT),
-                              Parameter('rate_burst', value=RATE_BURST)])
+    rclpy.init(args=simulator_args('grade'), context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    sim, shim = endpoint_nodes(
+        context, {'mode': 'realtime', 'real_time_factor': float(rtf),
+                  'scenario_file': str(scenario_file), 'stop_at_end': False},
+        port=c.SHIM_PORT, shim_params={'rate_limit': RATE_LIMIT, 'rate_burst': RATE_BURST},
+        host='127.0.0.1', listen_socket=sock)
     executor = make_executor(c.EVENTS_EXECUTOR, context)
     executor.add_node(sim)
     executor.add_node(shim)
@@ -208,9 +201,11 @@ def _watch(spec: CaseSpec, case: gc.Case, sim: Any, shim: Any, executor: Any, pr
 
 def _shut(sim: Any, shim: Any, executor: Any, context: Any) -> None:
     import rclpy
+
+    from apds_ros2.node_support import destroy_node
     executor.shutdown(timeout_sec=1.0)
     for node in (shim, sim):
-        node.destroy_node()
+        destroy_node(node)
     if context.ok():
         rclpy.shutdown(context=context)
 

@@ -170,7 +170,8 @@ def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: fl
     out.mkdir(parents=True, exist_ok=True)
     staged = stage(sub, out / 'program')
     procs: list[tuple[gc.Case, subprocess.Popen, Path]] = []
-    longest = max(wall_limit(_spec(c, sub, staged, out, timeout, plots)) for c in chosen)
+    specs = {c.number: _spec(c, sub, staged, out, timeout, plots, hidden) for c in chosen}
+    longest = max(wall_limit(spec) for spec in specs.values())
     say(f'grading {sub.name}: cases {", ".join(str(c.number) for c in chosen)}, side by side '
         f'(at most {longest:.0f} s)')
     try:
@@ -178,9 +179,7 @@ def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: fl
             folder = out / f'case{case.number}'
             folder.mkdir(parents=True, exist_ok=True)
             spec_file = folder / 'spec.json'
-            spec = _spec(case, sub, staged, out, timeout, plots)
-            spec.hidden = list(hidden)
-            spec_file.write_text(spec_json(spec))
+            spec_file.write_text(spec_json(specs[case.number]))
             log = open(folder / 'grader.log', 'wb')   # noqa: SIM115 - closed with the process
             procs.append((case, subprocess.Popen(
                 [sys.executable, '-m', 'apds_ros2.grade.runner', str(spec_file)],
@@ -201,10 +200,10 @@ def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: fl
 
 
 def _spec(case: gc.Case, sub: Submission, staged: Path | None, out: Path, timeout: float,
-          plots: bool) -> CaseSpec:
+          plots: bool, hidden: Sequence[str]) -> CaseSpec:
     return CaseSpec(case=case.number, out=str(out / f'case{case.number}'),
                     program_dir=str(staged) if staged else '', entry=sub.entry,
-                    command=sub.command, timeout_s=timeout, plots=plots)
+                    command=sub.command, timeout_s=timeout, plots=plots, hidden=list(hidden))
 
 
 def _collect(case: gc.Case, folder: Path, returncode: int | None) -> dict[str, Any]:

@@ -79,14 +79,10 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     from apds_ros2.ecs.node import EcsSimNode
     from apds_ros2.node_support import make_executor
     from apds_ros2.shim.server import ShimServerNode
-    from apds_ros2.system.bringup import config_dir
+    from apds_ros2.tools.sim_endpoint import simulator_args
 
-    ros_args = ['--ros-args']
-    params = config_dir() / 'ecs_sim.yaml'
-    if params.is_file():
-        ros_args += ['--params-file', str(params)]
     context = Context()
-    rclpy.init(args=[prog, *ros_args], context=context)
+    rclpy.init(args=simulator_args(prog), context=context)
     nodes: list[Any] = []
     executor = None
     try:

@@ -104,6 +104,32 @@ class SimEndpoint:
         return self.shim.url.rstrip('/')
 
 
+def simulator_args(prog: str) -> list[str]:
+    """rclpy.init's args for a process holding the simulator: its parameter file, if any."""
+    from apds_ros2.system.bringup import config_dir
+    params = config_dir() / 'ecs_sim.yaml'
+    return [prog, '--ros-args', '--params-file', str(params)] if params.is_file() else [prog]
+
+
+def endpoint_nodes(ctx: Context, sim_params: dict[str, Any], *, port: int = 0,
+                   shim_params: dict[str, Any] | None = None,
+                   **shim_kwargs: Any) -> tuple[Any, Any]:
+    """The simulator and its endpoint, made in ``ctx`` (not spun): the one place both are
+    built for ``sim_endpoint`` and the grader's cases. ``shim_kwargs``: ShimServerNode's
+    (``host``, ``listen_socket``)."""
+    from apds_ros2.ecs.node import EcsSimNode
+    from apds_ros2.shim.server import ShimServerNode
+    sim = EcsSimNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in sim_params.items()])
+    try:
+        shim = ShimServerNode(context=ctx, port=port, parameter_overrides=[
+            Parameter(k, value=v) for k, v in (shim_params or {}).items()], **shim_kwargs)
+    except BaseException:
+        destroy_node(sim)
+        raise
+    return sim, shim
+
+
 @contextmanager
 def sim_endpoint(*, scenario: str = '', domain_id: int | None = None,
                  context: Context | None = None, rtf: float = 10.0, port: int = 0,
@@ -115,8 +141,6 @@ def sim_endpoint(*, scenario: str = '', domain_id: int | None = None,
     With ``context`` given it is used as is; otherwise a fresh one is made in ``domain_id``
     (default: this process's ROS_DOMAIN_ID) and shut down at the end.
     """
-    from apds_ros2.ecs.node import EcsSimNode
-    from apds_ros2.shim.server import ShimServerNode
     own = context is None
     ctx = Context() if own else context
     if own:
@@ -128,11 +152,8 @@ def sim_endpoint(*, scenario: str = '', domain_id: int | None = None,
     try:
         params = {'mode': 'realtime', 'real_time_factor': float(rtf),
                   'scenario_file': scenario, **(sim_params or {})}
-        sim = EcsSimNode(context=ctx, parameter_overrides=[
-            Parameter(k, value=v) for k, v in params.items()])
-        spinner = Spinner(ctx, [sim], executor)
-        shim = spinner.add(ShimServerNode(context=ctx, port=port, parameter_overrides=[
-            Parameter(k, value=v) for k, v in (shim_params or {}).items()]))
+        sim, shim = endpoint_nodes(ctx, params, port=port, shim_params=shim_params)
+        spinner = Spinner(ctx, [sim, shim], executor)
         spinner.start()
         yield SimEndpoint(ctx, spinner, sim, shim)
     finally:
