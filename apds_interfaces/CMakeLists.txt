@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PackageQueue.msg"
   "msg/PackageRequest.msg"
   "msg/PickupRequest.msg"
+  "msg/RunResults.msg"
   "msg/SchedulerState.msg"
   "msg/Selection.msg"
   "msg/SimEvent.msg"

@@ -37,6 +37,7 @@ LIFECYCLE_EVENTS: Final = '/apds/lifecycle/events'  # ManagedNodeEvent, manager 
 # --- Simulator additions ------------------------------------------------------------------
 CLOCK: Final = '/clock'                     # rosgraph_msgs/Clock, ECS -> use_sim_time nodes
 EVENTS: Final = '/ecs/events'               # SimEvent, ECS -> anyone
+RESULTS: Final = '/ecs/results'             # RunResults, ECS -> recorders, reports: the record
 TICK: Final = '/ecs/tick'                   # LockstepTick, ECS -> lockstep participants
 ACK: Final = '/ecs/ack'                     # LockstepAck, participants -> ECS
 SUBMIT_REQUEST: Final = '/ecs/submit_request'  # SubmitRequest service, anyone -> ECS

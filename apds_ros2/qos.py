@@ -37,6 +37,7 @@ STREAM = QoSProfile(
 TOPIC_QOS: dict[str, QoSProfile] = {
     c.REQUEST: STATE,
     c.ALGORITHM: STATE,
+    c.RESULTS: STATE,
     c.CMD: STATE,
     c.AVAILABLE: STATE,
     c.DS_STATE: STATE,

@@ -33,6 +33,7 @@ from apds_interfaces.msg import (
     PackageQueue,
     PackageRequest,
     PickupRequest,
+    RunResults,
     SimEvent,
 )
 from apds_interfaces.srv import SubmitRequest
@@ -101,7 +102,7 @@ class EcsSimNode(Node):
             c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
             c.DISPLACEMENT)]
         outputs += [(Clock, c.CLOCK), (PackageQueue, c.REQUEST), (String, c.ALGORITHM),
-                    (SimEvent, c.EVENTS)]
+                    (SimEvent, c.EVENTS), (RunResults, c.RESULTS)]
         self._pubs: dict[str, Publisher] = {
             topic: self.create_publisher(msg_type, topic, qos_for(topic))
             for msg_type, topic in outputs}
@@ -353,6 +354,12 @@ class EcsSimNode(Node):
         self._end = {'reason': reason, 'time': t}
         path = self.config.results_file
         r = self.results()
+        # Logged before the file is written: a supervisor that stops the processes once the
+        # file appears (system/supervisor.py) has read this line's wall time by then.
+        self.get_logger().info(
+            f'run complete at {t:.1f} s ({reason}): {r["delivered"]}/{r["requested"]} '
+            f'delivered, max lateness {r["max_lateness"]}, makespan {r["makespan"]}'
+            + (f', results to {path}' if path else ''))
         if path:
             try:
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -360,12 +367,17 @@ class EcsSimNode(Node):
             except OSError as exc:   # the run is over all the same: say so and go on
                 self.get_logger().error(f'results not written to {path}: {exc}')
                 path = ''
-        self.get_logger().info(
-            f'run complete at {t:.1f} s ({reason}): {r["delivered"]}/{r["requested"]} '
-            f'delivered, max lateness {r["max_lateness"]}, makespan {r["makespan"]}'
-            + (f', results in {path}' if path else ''))
+        self.publish_record(reason, t, r)
         self._send(self._pubs[c.EVENTS], SimEvent(kind=SimEvent.KIND_RUN_COMPLETE,
                                                   detail=path, time=t))
+
+    def publish_record(self, reason: str, t: float | None = None,
+                       record: dict[str, Any] | None = None) -> None:
+        """The judge's record on /ecs/results (latched): at the run's end, or when a runner
+        stops the simulator before it (reason 'stopped'), so that a bag of the run holds it."""
+        self._send(self._pubs[c.RESULTS], RunResults(
+            time=self.world.time if t is None else t, reason=reason,
+            results_json=w.results_json(self.results() if record is None else record)))
 
     # --- output ----------------------------------------------------------------------------
     def _send(self, pub: Publisher, msg: Any) -> None:

@@ -30,7 +30,11 @@ from apds_ros2.grade.judging import CaseJudge, Program, Verdict
 
 SLICE_S = 0.05          # wall s of executor spinning between the judge's looks
 LOOK_EVERY_S = 0.25     # wall s between the judge's looks
-START_GRACE_S = 15.0    # wall s beyond the case's limit (at 2x) for start-up and slow machines
+START_GRACE_S = 15.0    # wall s beyond the case's limit for start-up
+# The case's limit is simulated time and is what judges; the wall cap is a backstop for a
+# simulator that cannot keep up at all. A loaded machine runs the 2x simulator slower (timer
+# ticks come late), so the cap allows it half its rate before calling the case.
+WALL_SLACK = 2.0
 RATE_LIMIT = 1500.0     # requests/s per client: 1.7x a course program's ~860 (8 topics polled
 RATE_BURST = 1500.0     # every 10 ms, 3 velocities posted at 20 Hz)
 FILES = ('verdict.json', 'results.json', 'events.txt', 'path.png', 'e.png',
@@ -46,7 +50,7 @@ class CaseSpec:
     program_dir: str = ''              # a course program: its folder (copied to the scratch)...
     entry: str = ''                    # ... and the file to run, relative to it
     command: str = ''                  # or a shell command (any language)
-    timeout_s: float = 0.0             # wall s cap (0: the case's limit at 2x + grace)
+    timeout_s: float = 0.0             # wall s cap (0: wall_limit's backstop)
     rtf: float = gc.REAL_TIME_FACTOR
     connect_within_s: float = 30.0
     limits: dict[str, Any] = field(default_factory=dict)
@@ -56,8 +60,8 @@ class CaseSpec:
 
 
 def wall_limit(spec: CaseSpec) -> float:
-    """Wall s the case may take at most."""
-    own = gc.case(spec.case).limit_s / spec.rtf + START_GRACE_S
+    """Wall s the case may take at most: its simulated limit at half the simulator's rate."""
+    own = gc.case(spec.case).limit_s / spec.rtf * WALL_SLACK + START_GRACE_S
     return min(own, spec.timeout_s) if spec.timeout_s > 0 else own
 
 

@@ -90,6 +90,7 @@ def _environment(o: ProcessOptions) -> dict[str, str]:
     env = dict(os.environ)
     env[EXECUTOR_ENV] = o.executor
     env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = LOG_FORMAT
+    env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'   # each line in the log as it is said
     env['PYTHONUNBUFFERED'] = '1'
     if o.domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(o.domain_id)

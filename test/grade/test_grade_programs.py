@@ -5,7 +5,7 @@ its sandbox against a fresh simulator per case at 2x real time.
 
 The grades run as subprocesses in waves (the cases of a grade side by side, the grades of a
 wave side by side): the flood alone; the faulty programs, each on the cases that show its
-fault, with short timeouts, beside the correct program on all five; then the project's APDS
+fault, beside the correct program on all five; then the project's APDS
 on all five.
 Waves, not one: each case costs about half a core (a course program polls ~500 requests/s),
 and these programs pace themselves on the wall clock.
@@ -40,18 +40,22 @@ ROOT = Path(__file__).resolve().parents[2]
 PROGRAMS = Path(__file__).resolve().parent / 'programs'
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
 # The flood first and alone: a flooder starved of CPU by a dozen other cases cannot flood.
-FLOOD = {'floods': ('floods.py', ['--cases', '1', '--timeout', '60'])}
+FLOOD = {'floods': ('floods.py', ['--cases', '1'])}
+# Only never_moves has a wall --timeout (its reason, 0 ft covered, is the same whenever it
+# comes): every other verdict is the judge's, on simulated time or the program's own doing,
+# so a loaded machine that runs the simulators late judges the same (a 50 s --timeout once
+# cut no_stop's lap short at 1,364 of 1,514 ft).
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
-    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '50']),
-    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '50']),
-    'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5', '--timeout', '120']),
+    'no_stop': ('no_stop.py', ['--cases', '1,2']),
+    'wrong_house': ('wrong_house.py', ['--cases', '2']),
+    'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
-    'hangs': ('hangs.py', ['--cases', '1', '--timeout', '50']),
-    'never_connects': ('never_connects.py', ['--cases', '1', '--timeout', '60']),
-    'reaches_host': ('reaches_host.py', ['--cases', '1', '--timeout', '90']),
-    'writes_outside': ('writes_outside.py', ['--cases', '1', '--timeout', '90']),
-    'older_style': ('apds_course_old.py', ['--cases', '2', '--timeout', '90']),
+    'hangs': ('hangs.py', ['--cases', '1']),
+    'never_connects': ('never_connects.py', ['--cases', '1']),
+    'reaches_host': ('reaches_host.py', ['--cases', '1']),
+    'writes_outside': ('writes_outside.py', ['--cases', '1']),
+    'older_style': ('apds_course_old.py', ['--cases', '2']),
     'interrupted': ('hangs.py', ['--cases', '1,2']),     # Ctrl-C'd after INTERRUPT_AFTER_S
 }
 INTERRUPT_AFTER_S = 12.0
