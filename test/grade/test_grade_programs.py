@@ -72,6 +72,12 @@ def grade_argv(program: str | None, args: list[str], out: Path) -> list[str]:
             '--no-plots', *target]
 
 
+def _hear_ctrl_c() -> None:
+    """SIGINT as a terminal's Ctrl-C gives it: a suite started in the background of a
+    non-interactive shell has it ignored, and the grade would inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
     """Every grade of ``wave`` at once; name -> {'rc', 'stdout', 'grade', 'out'}."""
     procs = {}
@@ -79,7 +85,7 @@ def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
         out = tmp / name
         procs[name] = (subprocess.Popen(grade_argv(program, args, out), cwd=ROOT,
                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        text=True), out)
+                                        text=True, preexec_fn=_hear_ctrl_c), out)
     if 'interrupted' in procs:
         time.sleep(INTERRUPT_AFTER_S)
         procs['interrupted'][0].send_signal(signal.SIGINT)
