@@ -5,8 +5,8 @@ its sandbox against a fresh simulator per case at 2x real time.
 
 The grades run as subprocesses in waves (the cases of a grade side by side, the grades of a
 wave side by side): the flood alone; the faulty programs, each on the cases that show its
-fault, beside the correct program on all five; then the project's APDS
-on all five.
+fault, beside the correct program on all five; then, once the faulty ones are done, the
+project's APDS on all five.
 Waves, not one: each case costs about half a core (a course program polls ~500 requests/s),
 and these programs pace themselves on the wall clock.
 """
@@ -41,14 +41,16 @@ PROGRAMS = Path(__file__).resolve().parent / 'programs'
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
 # The flood first and alone: a flooder starved of CPU by a dozen other cases cannot flood.
 FLOOD = {'floods': ('floods.py', ['--cases', '1'])}
-# Only never_moves has a wall --timeout (its reason, 0 ft covered, is the same whenever it
-# comes): every other verdict is the judge's, on simulated time or the program's own doing,
+# Wall --timeouts only where the reason is the same whenever it comes (never_moves: 0 ft
+# covered) or, for no_stop and wrong_house, long past what the reason needs (their first
+# delivery attempt, ~40 s of simulated time) and a lap (~90 s) even at half the simulator's
+# rate: every other verdict is the judge's, on simulated time or the program's own doing,
 # so a loaded machine that runs the simulators late judges the same (a 50 s --timeout once
 # cut no_stop's lap short at 1,364 of 1,514 ft).
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
-    'no_stop': ('no_stop.py', ['--cases', '1,2']),
-    'wrong_house': ('wrong_house.py', ['--cases', '2']),
+    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '120']),
+    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '120']),
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
     'hangs': ('hangs.py', ['--cases', '1']),
@@ -78,8 +80,9 @@ def _hear_ctrl_c() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
-    """Every grade of ``wave`` at once; name -> {'rc', 'stdout', 'grade', 'out'}."""
+def start_wave(wave: dict, tmp: Path) -> dict[str, tuple[subprocess.Popen, Path]]:
+    """Every grade of ``wave`` started at once (the one named 'interrupted' Ctrl-C'd after
+    INTERRUPT_AFTER_S)."""
     procs = {}
     for name, (program, args) in wave.items():
         out = tmp / name
@@ -89,6 +92,11 @@ def run_wave(wave: dict, tmp: Path) -> dict[str, dict]:
     if 'interrupted' in procs:
         time.sleep(INTERRUPT_AFTER_S)
         procs['interrupted'][0].send_signal(signal.SIGINT)
+    return procs
+
+
+def finish(procs: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, dict]:
+    """Each grade of ``procs`` once it ends: name -> {'rc', 'stdout', 'grade', 'out'}."""
     done = {}
     for name, (proc, out) in procs.items():
         stdout, _ = proc.communicate(timeout=900)
@@ -129,9 +137,14 @@ def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]
     faulty = {**FAULTY, 'reaches_host': (str(probe / 'reaches_host.py'),
                                          FAULTY['reaches_host'][1])}
     try:
-        done = run_wave(FLOOD, tmp)
-        done.update(run_wave({**faulty, **CORRECT}, tmp))
-        done.update(run_wave(APDS, tmp))
+        done = finish(start_wave(FLOOD, tmp))
+        wave = start_wave({**faulty, **CORRECT}, tmp)
+        done.update(finish({k: v for k, v in wave.items() if k not in CORRECT}))
+        # The APDS once the faulty programs are done: beside the correct program's last
+        # cases only (4 and 5, Table 1), not beside a dozen.
+        apds = start_wave(APDS, tmp)
+        done.update(finish({k: v for k, v in wave.items() if k in CORRECT}))
+        done.update(finish(apds))
         try:
             listener.accept()
             done['host_listener_reached'] = {'reached': True}
