@@ -67,6 +67,7 @@ DS_NODE: Final = 'ds'
 MANAGER_NODE: Final = 'apds_lifecycle_manager'
 SIM_NODE: Final = 'ecs_sim'
 BRIDGE_NODE: Final = 'ros_shim_bridge'
+LIVE_VIEW_NODE: Final = 'apds_live_view'   # optional: the Foxglove live view (--foxglove)
 
 # --- Services (relative names resolve under the node) -------------------------------------
 SS_GET_STATE: Final = '~/get_state_snapshot'   # GetSchedulerState
@@ -105,3 +106,17 @@ SHIM_PORT: Final = 3000                    # where course programs look for the 
 SHIM_URL: Final = 'http://localhost:3000'  # the bridge's default simulator
 RESET: Final = '/ecs/reset'                # std_srvs/Trigger: the Reset button
 SECOND_DOMAIN_OFFSET: Final = 100          # tests needing a 2nd DDS domain use ROS_DOMAIN_ID+100
+
+# --- The live view in Foxglove (apds_ros2/live, docs/foxglove.md) ----------------------------
+LIVE_VIEW_HOST: Final = '127.0.0.1'        # bind address: this machine only, unless asked
+LIVE_VIEW_PORT: Final = 8765               # Foxglove's default WebSocket port
+# Its Foxglove channels (WebSocket topics, not ROS topics; the layout file names them).
+LIVE_SCENE: Final = '/live/scene'          # foxglove.SceneUpdate: track, places, AGV, path
+LIVE_TF: Final = '/live/tf'                # foxglove.FrameTransform: course -> agv
+LIVE_POSE: Final = '/live/pose'            # JSON {t, x, y, theta, e}: the course's units
+LIVE_DISPLACEMENT: Final = '/live/displacement'   # JSON e(t) with the eps1/eps2 bands
+LIVE_VELOCITY: Final = '/live/velocity'    # JSON: the commanded velocities
+LIVE_QUEUE: Final = '/live/queue'          # JSON: the package queue
+LIVE_EVENTS: Final = '/live/events'        # foxglove.Log: the simulator's events
+LIVE_ALGORITHM: Final = '/live/algorithm'  # JSON: FCFS | EDF
+LIVE_APDS: Final = '/live/apds'            # JSON: the AGV's state and the DS's phase

@@ -101,6 +101,13 @@ class ApdsSystem:
             if spec is d.MANAGER:
                 extra['respawn'] = self.respawn if options.respawn else None
             setattr(self, spec.attribute, self._make(spec, d.parameters(spec, options), extra))
+        for spec in d.optional(options):           # the live view: after the simulator
+            try:
+                setattr(self, spec.attribute, self._make(spec, d.parameters(spec, options)))
+            except BaseException:                  # its port in use, say: nothing left behind
+                for node in self.nodes:
+                    destroy_node(node)
+                raise
         self.executor = make_executor(options.executor, context)
         for node in self.nodes:
             self.executor.add_node(node)
@@ -113,7 +120,8 @@ class ApdsSystem:
     @property
     def nodes(self) -> list[Node]:
         """The nodes now, in the description's order (the simulator only if there is one)."""
-        return [n for n in (getattr(self, s.attribute, None) for s in d.NODES) if n is not None]
+        return [n for n in (getattr(self, s.attribute, None) for s in (*d.NODES, *d.OPTIONAL))
+                if n is not None]
 
     def run(self, progress: Callable[[ApdsSystem], None] | None = None,
             progress_period: float = 0.5) -> dict | None:

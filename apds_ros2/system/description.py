@@ -56,11 +56,16 @@ MANAGED_NAMES: tuple[str, ...] = tuple(n.name for n in MANAGED)
 NAMES: tuple[str, ...] = tuple(n.name for n in NODES)
 # The lockstep barrier's members: every node but the simulator, which runs the barrier.
 LOCKSTEP_MEMBERS: tuple[str, ...] = tuple(n.name for n in NODES if n is not SIM)
+# Optional nodes: made only when a run's options ask for them (``optional``), never managed,
+# never lockstep members.
+LIVE_VIEW = NodeSpec(c.LIVE_VIEW_NODE, 'apds_live_view', 'apds_ros2.live.node', 'LiveViewNode',
+                     'live_view', False)
+OPTIONAL: tuple[NodeSpec, ...] = (LIVE_VIEW,)
 
 
 def node(name: str) -> NodeSpec:
     """The node called ``name``."""
-    for spec in NODES:
+    for spec in (*NODES, *OPTIONAL):
         if spec.name == name:
             return spec
     raise KeyError(f'no node {name!r} in the system; nodes: {NAMES}')
@@ -91,6 +96,9 @@ class SystemOptions:
     ds_overrides: dict[str, Any] = field(default_factory=dict)
     sim_overrides: dict[str, Any] = field(default_factory=dict)
     manager_overrides: dict[str, Any] = field(default_factory=dict)
+    foxglove: bool = False             # the live view in Foxglove (realtime runs only)
+    foxglove_host: str = ''            # '' = config/apds_live_view.yaml's
+    foxglove_port: int = -1            # -1 = config/apds_live_view.yaml's; 0 = any free
 
     def __post_init__(self) -> None:
         if self.mode not in c.MODES:
@@ -99,6 +107,8 @@ class SystemOptions:
             raise ValueError(f'algorithm must be one of {c.ALGORITHMS}')
         if self.executor not in c.EXECUTORS:
             raise ValueError(f'executor must be one of {c.EXECUTORS}')
+        if self.foxglove and self.lockstep:
+            raise ValueError('foxglove: the live view needs a realtime run')
 
     @property
     def lockstep(self) -> bool:
@@ -107,12 +117,18 @@ class SystemOptions:
     def ros_args(self) -> list[str]:
         """``--ros-args`` with the parameter files that exist (every node reads them all)."""
         files = self.params_files or [str(config_dir() / 'apds.yaml'),
-                                      str(config_dir() / 'ecs_sim.yaml')]
+                                      str(config_dir() / 'ecs_sim.yaml'),
+                                      str(config_dir() / 'apds_live_view.yaml')]
         args = ['--ros-args']
         for f in files:
             if Path(f).is_file():
                 args += ['--params-file', f]
         return args
+
+
+def optional(options: SystemOptions) -> tuple[NodeSpec, ...]:
+    """The optional nodes a run with ``options`` has."""
+    return (LIVE_VIEW,) if options.foxglove else ()
 
 
 def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | None = None,
@@ -135,6 +151,9 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
             members = values.get('lockstep_participants', LOCKSTEP_MEMBERS)
             values['lockstep_participants'] = [*members, *extra_participants]
         return values
+    if spec is LIVE_VIEW:
+        return {**({'host': options.foxglove_host} if options.foxglove_host else {}),
+                **({'port': options.foxglove_port} if options.foxglove_port >= 0 else {})}
     values = {'lockstep': options.lockstep}
     if spec is AGV:
         values.update(options.agv_overrides)
