@@ -16,12 +16,15 @@ from apds_ros2.tools.options import (
     USAGE_ERROR,
     CommandLineError,
     add_algorithm,
+    add_foxglove,
     add_node_options,
     add_scenario,
     agv_overrides,
+    check_foxglove,
     check_simulator,
     command_parser,
     ds_overrides,
+    foxglove_options,
     guarded,
     output_folder,
     positive,
@@ -81,6 +84,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help='real-time factor in realtime mode (course: 2.0)')
     add_node_options(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
+    add_foxglove(p)
 
 
 def run_options(args: argparse.Namespace, algorithm: str, results_file: str = '',
@@ -90,10 +94,12 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
     ``results_file``)."""
     from apds_ros2.system import description as d
     from apds_ros2.system.bringup import RunOptions
+    check_foxglove(args, args.mode)
     options = RunOptions(mode=args.mode, real_time_factor=args.rtf, scenario=args.scenario,
                          algorithm=algorithm, results_file=results_file,
                          executor=args.executor, agv_overrides=agv_overrides(args),
-                         ds_overrides=ds_overrides(args), sim_overrides={'seed': args.seed})
+                         ds_overrides=ds_overrides(args), sim_overrides={'seed': args.seed},
+                         **foxglove_options(args))
     if check:
         check_simulator(d.parameters(d.SIM, options), {'results_file': results_option})
     return options
@@ -159,10 +165,11 @@ def demo(argv: Sequence[str]) -> int:
     started = time.monotonic()
     # The first run here (its graph is captured for the diagram), the others meanwhile in a
     # process of their own on the second DDS domain: two cores, and the runs do not meet.
-    worker, later = _start_elsewhere(args, algorithms[1:], out)
+    # With --foxglove every run is here, one after another on the live view's one port.
+    worker, later = _start_elsewhere(args, [] if args.foxglove else algorithms[1:], out)
     try:
-        for index, alg in enumerate(algorithms):
-            if index == 0:
+        for alg in algorithms:
+            if alg not in later:
                 show = _progress_line(alg)
 
                 def progress(system: ApdsSystem, show: Callable = show) -> None:
@@ -297,6 +304,11 @@ def run(argv: Sequence[str]) -> int:
         results = run_once(options, progress=None if args.no_sim else _progress_line('run'))
     except KeyboardInterrupt:
         return 130
+    except OSError as exc:
+        from apds_ros2.live.outlet import LiveViewError
+        if isinstance(exc, LiveViewError):     # taken since check_foxglove looked
+            raise CommandLineError(f'--foxglove-port: {exc}') from exc
+        raise
     if results is not None:
         print()
         _say(json.dumps({k: results[k] for k in ('requested', 'delivered', 'max_lateness',

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -193,6 +194,47 @@ def add_node_options(p: argparse.ArgumentParser) -> None:
                    help="the DS's way round: by the expected time, the turn-around included "
                         f"('{DIRECTION_RULES[0]}', default), or the shorter distance "
                         f"('{DIRECTION_RULES[1]}', the rule before; docs/scheduling.md)")
+
+
+def add_foxglove(p: argparse.ArgumentParser) -> None:
+    """--foxglove and where it serves (docs/foxglove.md); ``check_foxglove`` refuses."""
+    p.add_argument('--foxglove', action='store_true',
+                   help='serve the live view in Foxglove (realtime mode only): Open connection '
+                        f'-> Foxglove WebSocket -> ws://{c.LIVE_VIEW_HOST}:{c.LIVE_VIEW_PORT}')
+    p.add_argument('--foxglove-host', default=c.LIVE_VIEW_HOST,
+                   help=f'address the live view binds (default {c.LIVE_VIEW_HOST}: this machine '
+                        'only; 0.0.0.0 opens it to the network)')
+    p.add_argument('--foxglove-port', type=at_least(0, 65535), default=c.LIVE_VIEW_PORT,
+                   help=f'TCP port of the live view (default {c.LIVE_VIEW_PORT}; 0: any free)')
+
+
+def check_foxglove(args: argparse.Namespace, mode: str = c.REALTIME) -> None:
+    """--foxglove refused before anything starts: in lockstep (a run over in seconds of wall
+    time is no live view), or on a port another server holds."""
+    if not args.foxglove:
+        return
+    if mode == c.LOCKSTEP:
+        raise CommandLineError(
+            '--foxglove: the live view needs --mode realtime; a lockstep run is over in '
+            'seconds of wall time (Table 1 in ~10 s), too fast to watch: watch a realtime run, '
+            'or record the run and open the bag in Foxglove')
+    if args.foxglove_port == 0:
+        return
+    with socket.socket(socket.AF_INET6 if ':' in args.foxglove_host else socket.AF_INET) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as the server binds
+        try:
+            s.bind((args.foxglove_host, args.foxglove_port))
+        except OSError as exc:
+            raise CommandLineError(
+                f'--foxglove-port: cannot serve the live view on {args.foxglove_host}:'
+                f'{args.foxglove_port}: {exc.strerror or exc} (another live view running? '
+                'choose another --foxglove-port)') from exc
+
+
+def foxglove_options(args: argparse.Namespace) -> dict[str, Any]:
+    """SystemOptions' live-view fields from ``add_foxglove``'s options."""
+    return {'foxglove': args.foxglove, 'foxglove_host': args.foxglove_host,
+            'foxglove_port': args.foxglove_port}
 
 
 def ds_overrides(args: argparse.Namespace) -> dict[str, Any]:

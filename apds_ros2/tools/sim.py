@@ -19,8 +19,10 @@ from apds_ros2.tools.options import (
     CommandLineError,
     add_algorithm,
     add_executor,
+    add_foxglove,
     add_scenario,
     at_least,
+    check_foxglove,
     check_simulator,
     command_parser,
     exit_guarded,
@@ -60,6 +62,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--duration', type=positive, default=math.inf,
                    help='stop by itself after this many wall seconds (default: run until '
                         'Ctrl-C)')
+    add_foxglove(p)
     return p
 
 
@@ -70,6 +73,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
                   'scenario_file': args.scenario, 'algorithm': args.algorithm,
                   'results_file': args.results, 'seed': args.seed, 'stop_at_end': False}
     check_simulator(sim_params)
+    check_foxglove(args)
 
     import rclpy
     from rclpy.context import Context
@@ -93,11 +97,13 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
         except OSError as exc:
             raise CommandLineError(f'--port: cannot serve on {args.host}:{args.port}: '
                           f'{exc.strerror or exc} (another simulator running?)') from exc
-        sim, shim = nodes
+        if args.foxglove:
+            nodes.append(_live_view(context, args))
+        sim, shim = nodes[:2]
         executor = make_executor(args.executor, context)
         for node in nodes:
             executor.add_node(node)
-        _announce(args, shim, sim)
+        _announce(args, shim, sim, nodes[2].url if args.foxglove else '')
         _spin(executor, shim, args.duration)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -112,13 +118,34 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     return 0
 
 
-def _announce(args: argparse.Namespace, shim: Any, sim: Any) -> None:
+def _live_view(context: Any, args: argparse.Namespace) -> Any:
+    """The live view node in the simulator's process (--foxglove), or a refusal naming the
+    port."""
+    from rclpy.parameter import Parameter
+
+    from apds_ros2.live.node import LiveViewNode
+    from apds_ros2.system import description as d
+    from apds_ros2.system.description import SystemOptions
+    values = d.parameters(d.LIVE_VIEW, SystemOptions(
+        mode=c.REALTIME, foxglove=True, foxglove_host=args.foxglove_host,
+        foxglove_port=args.foxglove_port))
+    try:
+        return LiveViewNode(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in values.items()])
+    except OSError as exc:
+        raise CommandLineError(f'--foxglove-port: {exc}') from exc
+
+
+def _announce(args: argparse.Namespace, shim: Any, sim: Any, live_url: str) -> None:
     domain = os.environ.get('ROS_DOMAIN_ID', '0')
     print(f'ECS simulator, realtime x{args.rtf:g}, scenario {sim.runner.scenario.name!r}, '
           f'{sim.world.algorithm}', flush=True)
     print(f'  ros_shim endpoint: {shim.url}   (course programs: ros_shim.py, either version)',
           flush=True)
     print(f'  web page:          {shim.url}ui/', flush=True)
+    if live_url:
+        print(f'  Foxglove:          {live_url}   (Open '
+              'connection -> Foxglove WebSocket; docs/foxglove.md)', flush=True)
     print(f'  ROS 2:             ROS_DOMAIN_ID={domain}; the project\'s APDS: '
           f'./apds run --no-sim --mode realtime', flush=True)
     print('waiting for an APDS to drive the AGV... (Ctrl-C stops)', flush=True)
