@@ -22,9 +22,10 @@ from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import qos_for
 from apds_ros2.track.geometry import default_track, load_track
 
-# The values a sample is made of, in this order (LiveOutlet.sample's arguments after t).
-SAMPLED = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT, c.X_VELOCITY,
-           c.Y_VELOCITY, c.ANGULAR_VELOCITY)
+# The values a sample is made of, in this order (LiveOutlet.sample's arguments after t): the
+# step's pose and e(t), and the velocities last commanded (sent on change only).
+POSE = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT)
+VELOCITY = (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)
 
 
 class LiveViewNode(Node):
@@ -55,15 +56,22 @@ class LiveViewNode(Node):
         except (OSError, ValueError):
             super().destroy_node()
             raise
-        values = [0.0] * len(SAMPLED)
-        self._values = values
-        for i, topic in enumerate(SAMPLED):
-            self.create_subscription(Float64, topic,
-                                     lambda m, i=i: values.__setitem__(i, m.data),
-                                     qos_for(topic))
-        sample = self.outlet.sample
-        self.create_subscription(Float64, c.TIME, lambda m: sample(m.data, *values),
-                                 qos_for(c.TIME))
+        # A step's pose is sent once all four of its values came (a topic whose reader has
+        # not matched yet, as a run starts, must not lend the sample an older value).
+        pose: list[float | None] = [None] * len(POSE)
+        velocity = [0.0] * len(VELOCITY)
+        for values, topics in ((pose, POSE), (velocity, VELOCITY)):
+            for i, topic in enumerate(topics):
+                self.create_subscription(Float64, topic,
+                                         lambda m, v=values, i=i: v.__setitem__(i, m.data),
+                                         qos_for(topic))
+        sample, unknown = self.outlet.sample, [None] * len(POSE)
+
+        def on_time(m: Float64) -> None:
+            if None not in pose:
+                sample(m.data, *pose, *velocity)
+            pose[:] = unknown
+        self.create_subscription(Float64, c.TIME, on_time, qos_for(c.TIME))
         self.create_subscription(PackageQueue, c.REQUEST, self._on_queue, qos_for(c.REQUEST))
         self.create_subscription(String, c.ALGORITHM,
                                  lambda m: self.outlet.algorithm(m.data), qos_for(c.ALGORITHM))

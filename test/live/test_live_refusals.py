@@ -1,0 +1,44 @@
+"""--foxglove refused before anything starts, in one line, exit status 2: in lockstep (a
+run over in seconds of wall time is no live view) and on a port another server holds, on
+./apds run, demo and sim."""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from apds_ros2.tools import cli
+
+pytestmark = pytest.mark.unit
+
+
+def refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    assert cli.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert not out and len(err.strip().splitlines()) == 1, (out, err)
+    return err.strip()
+
+
+@pytest.mark.parametrize('command', ['run', 'demo'])
+def test_lockstep_is_refused_saying_why(command, capsys, tmp_path):
+    err = refused([command, '--foxglove', *(['--out', str(tmp_path)] * (command == 'demo'))],
+                  capsys)
+    assert err.startswith(f'./apds {command}: --foxglove: the live view needs --mode realtime')
+    assert 'record' in err
+    assert not any(tmp_path.iterdir())           # nothing written
+
+
+@pytest.mark.parametrize('command', ['run', 'demo', 'sim'])
+def test_a_port_in_use_is_refused_naming_it(command, capsys, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(('127.0.0.1', 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        mode = [] if command == 'sim' else ['--mode', 'realtime']
+        out = ['--out', str(tmp_path / 'demo')] if command == 'demo' else []
+        err = refused([command, *mode, '--foxglove', '--foxglove-port', str(port), *out],
+                      capsys)
+    assert err.startswith(f'./apds {command}: --foxglove-port: cannot serve the live view on '
+                          f'127.0.0.1:{port}: Address already in use')
+    assert not (tmp_path / 'demo').exists()
