@@ -9,6 +9,7 @@ sample: the pose of that step, with the latest commanded velocities.
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import rclpy
@@ -26,6 +27,12 @@ from apds_ros2.track.geometry import default_track, load_track
 # step's pose and e(t), and the velocities last commanded (sent on change only).
 POSE = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.DISPLACEMENT)
 VELOCITY = (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)
+
+
+def float64_value(data: bytes) -> float:
+    """std_msgs/Float64's value from its CDR serialization: a 4-byte encapsulation header
+    (its second byte 1: little-endian) and the double."""
+    return struct.unpack_from('<d' if data[1] else '>d', data, 4)[0]
 
 
 class LiveViewNode(Node):
@@ -60,18 +67,21 @@ class LiveViewNode(Node):
         # not matched yet, as a run starts, must not lend the sample an older value).
         pose: list[float | None] = [None] * len(POSE)
         velocity = [0.0] * len(VELOCITY)
+        # The samples are taken raw (serialized): their one double read in place costs less
+        # than a message made for each (float64_value).
         for values, topics in ((pose, POSE), (velocity, VELOCITY)):
             for i, topic in enumerate(topics):
-                self.create_subscription(Float64, topic,
-                                         lambda m, v=values, i=i: v.__setitem__(i, m.data),
-                                         qos_for(topic))
+                self.create_subscription(
+                    Float64, topic,
+                    lambda b, v=values, i=i: v.__setitem__(i, float64_value(b)),
+                    qos_for(topic), raw=True)
         sample, unknown = self.outlet.sample, [None] * len(POSE)
 
-        def on_time(m: Float64) -> None:
+        def on_time(b: bytes) -> None:
             if None not in pose:
-                sample(m.data, *pose, *velocity)
+                sample(float64_value(b), *pose, *velocity)
             pose[:] = unknown
-        self.create_subscription(Float64, c.TIME, on_time, qos_for(c.TIME))
+        self.create_subscription(Float64, c.TIME, on_time, qos_for(c.TIME), raw=True)
         self.create_subscription(PackageQueue, c.REQUEST, self._on_queue, qos_for(c.REQUEST))
         self.create_subscription(String, c.ALGORITHM,
                                  lambda m: self.outlet.algorithm(m.data), qos_for(c.ALGORITHM))

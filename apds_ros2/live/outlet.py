@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import queue as queues
 import threading
+import time
 from typing import Any
 
 import foxglove
@@ -46,6 +47,10 @@ from apds_ros2.track.geometry import Track
 
 SERVER_NAME = 'APDS live view'
 STOP = ('stop',)
+# The worker's wait after the first value of a batch: the node hands a step's sample over as
+# the control loop starts reacting to that step (/time), and building the messages holds the
+# GIL, which the reaction needs; a few ms later the reaction is over (bench/bench_live.py).
+DEFER_S = 0.004
 JSON_CHANNELS = {c.LIVE_POSE: r.POSE_SCHEMA, c.LIVE_DISPLACEMENT: r.DISPLACEMENT_SCHEMA,
                  c.LIVE_VELOCITY: r.VELOCITY_SCHEMA, c.LIVE_QUEUE: r.QUEUE_SCHEMA,
                  c.LIVE_ALGORITHM: r.ALGORITHM_SCHEMA, c.LIVE_APDS: r.APDS_SCHEMA}
@@ -176,12 +181,22 @@ class LiveOutlet:
 
     # --- the worker ---------------------------------------------------------------------------
     def _work(self) -> None:
-        while (item := self._inbox.get()) is not STOP:
-            try:
-                getattr(self, f'_on_{item[0]}')(*item[1:])
-            except Exception as exc:   # one bad message must not end the view; counted
-                self.errors += 1
-                self.last_error = f'{type(exc).__name__}: {exc}'
+        """Wait for a value, then DEFER_S more (the GIL free for the control loop's reaction
+        to the same step), then build and log everything handed over meanwhile."""
+        inbox = self._inbox
+        while True:
+            batch = [inbox.get()]
+            time.sleep(DEFER_S)
+            while not inbox.empty():
+                batch.append(inbox.get_nowait())
+            for item in batch:
+                if item is STOP:
+                    return
+                try:
+                    getattr(self, f'_on_{item[0]}')(*item[1:])
+                except Exception as exc:   # one bad message must not end the view; counted
+                    self.errors += 1
+                    self.last_error = f'{type(exc).__name__}: {exc}'
 
     def _send(self, topic: str, record: dict[str, Any], t: float) -> None:
         channel = self._json[topic]

@@ -48,6 +48,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     'tracking': ('bench_tracking.py', 'lap time and max |e| per controller; Table 1 with each'),
     'resources': ('bench_resources.py', 'peak RSS and CPU time of the graph over Table 1'),
     'latency': ('bench_latency.py', 'realtime 2x: /displacement -> AGV reaction and command'),
+    'live': ('bench_live.py', 'the Foxglove live view off and on: its cost on that latency'),
     'realtime': ('bench_realtime_factor.py', "the simulator's achieved real-time factor"),
     'shim': ('bench_shim_load.py', 'the ros_shim endpoint: requests/s and latency'),
     'speed': ('bench_speed.py', 'lockstep Table 1 as a multiple of real time, idle and loaded'),

@@ -108,6 +108,10 @@ class FoxgloveClient:
         text = ch['schema']
         return base64.b64decode(text) if ch.get('schemaEncoding') == 'protobuf' else text.encode()
 
+    def wait_closed(self, timeout: float | None = None) -> None:
+        """Until the server closes the connection (or ``timeout``)."""
+        self._thread.join(timeout)
+
     def close(self) -> None:
         self.ws.close()
         self._thread.join(timeout=5)
