@@ -22,7 +22,7 @@ PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/c
         'ecs/world.py', 'ecs/scenario.py', 'track', 'system/composition.py',
         'system/offline.py', 'analysis/service.py', 'analysis/optimal.py',
         'grade/cases.py', 'grade/judging.py', 'grade/report.py', 'live/scene.py',
-        'live/records.py')
+        'live/records.py', 'live/layout.py')
 # Who may import whom, by first folder under apds_ros2/ (a module at the root is its own
 # name; 'folder.module' allows one module of a folder). A folder not named here may import
 # the shared modules only.

@@ -103,3 +103,23 @@ def test_the_parameter_file_holds_the_node_defaults():
     params = values[c.LIVE_VIEW_NODE]['ros__parameters']
     assert params == _declared_defaults()
     assert params['host'] == '127.0.0.1' and params['port'] == 8765
+
+
+def test_the_layout_file_is_the_one_made_from_the_channels():
+    from apds_ros2.live import layout
+    assert (ROOT / 'docs' / 'foxglove-layout.json').read_text() == layout.text(), (
+        'python -m apds_ros2.live.layout > docs/foxglove-layout.json')
+    made = layout.layout()
+    assert set(made) == {'configById', 'globalVariables', 'userNodes', 'playbackConfig',
+                         'layout'}
+    topics = set()
+    for config in made['configById'].values():
+        topics |= set(config.get('topics', {}))
+        topics |= {p['value'].split('.')[0] for p in config.get('paths', [])}
+        topics |= {config[k] for k in ('topicPath', 'topicToRender') if k in config}
+    assert topics == {c.LIVE_SCENE, c.LIVE_DISPLACEMENT, c.LIVE_VELOCITY, c.LIVE_QUEUE,
+                      c.LIVE_APDS, c.LIVE_EVENTS}
+    fields = {p['value'].split('.')[1] for cfg in made['configById'].values()
+              for p in cfg.get('paths', [])}
+    assert fields <= set(r.DISPLACEMENT_SCHEMA['properties']) | set(
+        r.VELOCITY_SCHEMA['properties'])
