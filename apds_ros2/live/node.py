@@ -108,6 +108,10 @@ class LiveViewNode(Node):
         outlet = getattr(self, 'outlet', None)
         if outlet is not None:
             outlet.close()
+            if outlet.errors or outlet.dropped:
+                self.get_logger().warning(
+                    f'live view: {outlet.errors} messages not sent (last: {outlet.last_error}),'
+                    f' {outlet.dropped} samples dropped behind a slow worker')
         super().destroy_node()
 
 

@@ -51,6 +51,7 @@ STOP = ('stop',)
 # the control loop starts reacting to that step (/time), and building the messages holds the
 # GIL, which the reaction needs; a few ms later the reaction is over (bench/bench_live.py).
 DEFER_S = 0.004
+MAX_BACKLOG = 10_000           # values waiting for the worker at most; samples beyond dropped
 JSON_CHANNELS = {c.LIVE_POSE: r.POSE_SCHEMA, c.LIVE_DISPLACEMENT: r.DISPLACEMENT_SCHEMA,
                  c.LIVE_VELOCITY: r.VELOCITY_SCHEMA, c.LIVE_QUEUE: r.QUEUE_SCHEMA,
                  c.LIVE_ALGORITHM: r.ALGORITHM_SCHEMA, c.LIVE_APDS: r.APDS_SCHEMA}
@@ -140,8 +141,9 @@ class LiveOutlet:
             raise LiveViewError(f'cannot serve the Foxglove live view on {host}:{port}: '
                                 f'{str(exc).removeprefix("FoxgloveError: ")}') from exc
         self.host, self.port = host, int(self._server.port)
-        self.errors = 0
+        self.errors = 0                # messages the worker failed to build or log
         self.last_error = ''
+        self.dropped = 0               # samples dropped with the worker MAX_BACKLOG behind
         self._thread = threading.Thread(target=self._work, name='apds_live_view', daemon=True)
         self._thread.start()
 
@@ -153,6 +155,9 @@ class LiveOutlet:
     # --- what the node hands over (called on the executor's thread: a put, nothing else) ----
     def sample(self, t: float, x: float, y: float, theta: float, e: float, vx: float,
                vy: float, omega: float) -> None:
+        if self._inbox.qsize() >= MAX_BACKLOG:     # the worker far behind: drop, counted
+            self.dropped += 1
+            return
         self._inbox.put(('sample', t, x, y, theta, e, vx, vy, omega))
 
     def queue(self, t: float, packages: list[tuple[int, int, float, float, float]]) -> None:
