@@ -51,6 +51,7 @@ STOP = ('stop',)
 # the control loop starts reacting to that step (/time), and building the messages holds the
 # GIL, which the reaction needs; a few ms later the reaction is over (bench/bench_live.py).
 DEFER_S = 0.004
+FLUSH_S = 0.2                  # close(): the server's queues drained before it stops
 MAX_BACKLOG = 10_000           # values waiting for the worker at most; samples beyond dropped
 JSON_CHANNELS = {c.LIVE_POSE: r.POSE_SCHEMA, c.LIVE_DISPLACEMENT: r.DISPLACEMENT_SCHEMA,
                  c.LIVE_VELOCITY: r.VELOCITY_SCHEMA, c.LIVE_QUEUE: r.QUEUE_SCHEMA,
@@ -180,6 +181,7 @@ class LiveOutlet:
             self._inbox.put(STOP)
             self._thread.join(timeout=5)
         if self._server is not None:
+            time.sleep(FLUSH_S)                  # what was logged last, out to the clients
             self._server.stop()
             self._server = None
             self._close_channels()

@@ -124,7 +124,10 @@ def test_the_other_channels_speak(watched):
     client = watched['client']
     assert client.channels[c.LIVE_TF]['schemaName'] == 'foxglove.FrameTransform'
     assert client.channels[c.LIVE_EVENTS]['schemaName'] == 'foxglove.Log'
-    assert len(client.payloads(c.LIVE_TF)) == len(client.payloads(c.LIVE_POSE))
+    tf, poses = ([t for t, _ in client.received[topic]] for topic in (c.LIVE_TF, c.LIVE_POSE))
+    # A transform per pose, at its simulated time, once subscribed (the channels' subscriptions
+    # take effect one after another: one may start a step or two before another).
+    assert len(tf) > len(poses) - 5 and tf == poses[len(poses) - len(tf):]
     e = client.json_messages(c.LIVE_DISPLACEMENT)[-1]
     assert (e['eps1_ft'], e['eps2_ft']) == (c.EPSILON_1_FT, c.EPSILON_2_FT)
     assert client.json_messages(c.LIVE_ALGORITHM)[0]['algorithm'] == c.FCFS
