@@ -1,12 +1,14 @@
 """``./apds sim --foxglove``: the live view in the simulator's own process, with no APDS
-driving: the standing AGV's poses come, and the command stops by itself (``--duration``),
-the live view's server with it."""
+driving: the standing AGV's poses come, and Ctrl-C (SIGINT) stops the command cleanly, the
+live view's server with it."""
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -29,17 +31,21 @@ def free_ports(n: int) -> list[int]:
             sock.close()
 
 
-def test_the_simulator_alone_serves_the_live_view_and_stops_cleanly():
+def test_the_simulator_alone_serves_the_live_view_and_stops_on_ctrl_c():
     shim, live = free_ports(2)
     proc = subprocess.Popen(
         [sys.executable, '-m', 'apds_ros2.tools.cli', 'sim', '--port', str(shim), '--rtf',
-         '5', '--duration', '6', '--foxglove', '--foxglove-port', str(live)], cwd=ROOT,
+         '5', '--foxglove', '--foxglove-port', str(live)], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         client = FoxgloveClient(f'ws://127.0.0.1:{live}', timeout=30)
         client.wait_for([c.LIVE_POSE, c.LIVE_SCENE])
         client.subscribe([c.LIVE_POSE, c.LIVE_SCENE])
-        output, _ = proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30
+        while len(client.payloads(c.LIVE_POSE)) < 30 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=30)
         client.wait_closed(timeout=5)
     finally:
         if proc.poll() is None:
