@@ -21,7 +21,7 @@ PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/c
         'scheduler/machine.py', 'scheduler/policies.py', 'delivery/machine.py',
         'ecs/world.py', 'ecs/scenario.py', 'track', 'system/composition.py',
         'system/offline.py', 'analysis/service.py', 'analysis/optimal.py',
-        'grade/cases.py', 'grade/judging.py', 'grade/report.py')
+        'grade/cases.py', 'grade/judging.py', 'grade/report.py', 'replay')
 # Who may import whom, by first folder under apds_ros2/ (a module at the root is its own
 # name; 'folder.module' allows one module of a folder). A folder not named here may import
 # the shared modules only.
@@ -40,6 +40,7 @@ MAY_IMPORT = {
     'analysis': SHARED | {'agv', 'scheduler', 'delivery', 'ecs', 'system'},
     'report': SHARED | {'analysis', 'ecs', 'system', 'agv', 'scheduler', 'delivery', 'manager'},
     'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench', 'tools.sim_endpoint'},
+    'replay': SHARED | {'ecs'},   # a bag read back: the record's rounding, the scenarios
     'system': None,     # the runners compose everything
     'tools': None,      # the commands use everything
 }

@@ -197,19 +197,12 @@ def demo(argv: Sequence[str]) -> int:
         _say(f'graph: captured without {", ".join(missing(capture.graph))}')
     from functools import partial
 
-    from apds_ros2.agv.controllers import SPEC
-    from apds_ros2.agv.machine import AgvParams
     from apds_ros2.analysis.comparison import optimal_comparison
-    from apds_ros2.delivery.machine import DsParams
     from apds_ros2.report.build import write_report
-    from apds_ros2.system.offline import OfflineOptions
-    optimum = args.optimum
-    if optimum == 'table' and (args.controller != SPEC
-                               or args.direction_rule != DsParams.direction_rule):
-        optimum = 'exact'     # the table was measured with the spec's controller, DS rule
-    offline = OfflineOptions(scenario=args.scenario, controller=args.controller,
-                             agv=AgvParams(turn_clock=args.turn_clock),
-                             ds=DsParams(direction_rule=args.direction_rule))
+    from apds_ros2.tools.report_summary import offline_options, optimum_model, print_summary
+    optimum = optimum_model(args.optimum, args.controller, args.direction_rule)
+    offline = offline_options(args.scenario, args.controller, args.turn_clock,
+                              args.direction_rule)
     try:
         written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
                                optimal=partial(optimal_comparison, by_alg, optimum, offline),
@@ -217,27 +210,7 @@ def demo(argv: Sequence[str]) -> int:
     finally:
         if worker is not None:
             worker.shutdown()
-    _say('')
-    _say(table.text(by_alg, algorithms).rstrip())
-    latest = [(r['latest_drop_off'], alg) for alg, r in by_alg.items()
-              if r['latest_drop_off'] is not None]
-    if latest:
-        t, alg = max(latest)
-        _say(f'latest drop-off: {t:.1f} s ({alg})')
-    optimal = json.loads((out / 'results.json').read_text()).get('optimal', {})
-    best = optimal.get('OPTIMAL')
-    if isinstance(best, dict) and isinstance(best.get('simulated'), dict):
-        note = (' (approximate: --optimum exact for the true optimum)'
-                if optimum == 'table' else '')
-        _say(f'optimum on the {optimal.get("model")} model{note}, replayed in the simulator: '
-             f'order {best.get("order")}, max lateness '
-             f'{best["simulated"].get("max_lateness")} s, makespan '
-             f'{best["simulated"].get("makespan")} s')
-    _say('')
-    sims = [out / f'sim-{alg}.json' for alg in algorithms if (out / f'sim-{alg}.json').is_file()]
-    _say(f'report: {out}/report.md; files written ({time.monotonic() - started:.1f} s wall):')
-    for path in sorted(set(written + sims), key=lambda q: q.name):
-        _say(f'  {path}')
+    print_summary(out, by_alg, algorithms, optimum, written, started)
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
 
 
@@ -322,6 +295,8 @@ for _name, _summary, _module in (
          'apds_ros2.tools.bridge'),
         ('grade', "a course program graded by the spec's five test cases, in a sandbox",
          'apds_ros2.tools.grade'),
+        ('report', 'the report rebuilt from bags of runs alone (one bag per algorithm)',
+         'apds_ros2.tools.report_bags'),
         ('bench', 'the benchmarks of bench/ (speed, latency, tracking, scheduler, resources)',
          'apds_ros2.tools.bench'),
         ('soak', 'random packages, the package books audited at every step, faults injected',
