@@ -29,7 +29,7 @@ TYPES: Final = {
 
 # Without these the record cannot be checked (or there is none): why each is needed.
 REQUIRED: Final = {
-    c.RESULTS: "the simulator's record of the run (the run did not end while recording)",
+    c.RESULTS: "the simulator's record of the run: the run did not end while recording",
     c.EVENTS: "the simulator's events, which the record's pick-ups and drop-offs must match",
     c.REQUEST: 'the package queue, which the record must account for',
     c.X_POSITION: "the pose samples, which the record's trace must equal",
