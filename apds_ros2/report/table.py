@@ -11,6 +11,8 @@ import io
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from apds_ros2.ecs.results import rounded
+
 Results = Mapping[str, Any]
 
 
@@ -78,7 +80,9 @@ def markdown(by_algorithm: Mapping[str, Results]) -> str:
 
 
 def csv_text(by_algorithm: Mapping[str, Results]) -> str:
-    table = rows(by_algorithm)
+    """The rows with the numbers as the simulator's record writes them (``rounded``: the
+    same bytes from a live run's results as from its record, e.g. read back from a bag)."""
+    table = rounded(rows(by_algorithm))
     fields: list[str] = []
     for row in table:
         fields += [k for k in row if k not in fields]
