@@ -61,10 +61,10 @@ def test_events_each_at_the_records_time_and_none_missing_since_the_recording_be
     with fails('the record has package 1 picked up at 0.2 s'):
         check_events(RECORD, [(2, 1, 0.6)], since=None)
     with fails('package 1 delivered at 0.7 s on /ecs/events, '
-                                                'the record says 0.6 s'):
+               'the record says 0.6 s'):
         check_events(RECORD, [(1, 1, 0.2), (2, 1, 0.7)], since=None)
     with fails('package 2 picked up at 0.8 s on /ecs/events, '
-                                                'the record says None'):
+               'the record says None'):
         check_events(RECORD, [*events, (1, 2, 0.8)], since=None)
 
 
@@ -79,10 +79,10 @@ def test_the_last_queue_holds_what_the_record_says_was_waiting():
     check_queue(RECORD, 0.6, queued(2))            # 1 dropped off at 0.6 itself: either side
     check_queue(RECORD, 0.6, queued(1, 2))
     with fails('lacks package 2, which the record says '
-                                                'arrived at 0.4 s and was never dropped off'):
+               'arrived at 0.4 s and was never dropped off'):
         check_queue(RECORD, 0.8, [])
     with fails('holds package 1, which the record says '
-                                                'arrived at 0 s and was dropped off at 0.6 s'):
+               'arrived at 0 s and was dropped off at 0.6 s'):
         check_queue(RECORD, 0.8, queued(1, 2))
     other = queued(2)
     other[0]['deadline'] = 95.0
