@@ -66,9 +66,18 @@ class Recording:
         del self.types[topic], self.messages[topic]
 
 
-def _queue(record: dict[str, Any], t: float) -> list[dict[str, Any]]:
+def _waiting(record: dict[str, Any], t: float) -> list[dict[str, Any]]:
     return [p for p in record['packages'] if p['arrival'] <= t
             and (p['dropped_off'] is None or p['dropped_off'] > t)]
+
+
+def queue(time: float, packages: list[dict[str, Any]]) -> Any:
+    """A /request message holding the record's ``packages``."""
+    return make(tp.PACKAGE_QUEUE, time=time, packages=[make(
+        'apds_interfaces/msg/PackageRequest', id=p['id'], house_number=p['house'],
+        location_x=p['location_x'], location_y=p['location_y'],
+        delivery_time=p['delivery_time'], deadline=p['deadline'], arrival_time=p['arrival'])
+        for p in packages])
 
 
 def recording_of(record: dict[str, Any], algorithm: str,
@@ -81,15 +90,10 @@ def recording_of(record: dict[str, Any], algorithm: str,
     sent = None
     for k, row in enumerate(record['trace']):
         stamp = ns[k - 1] if k else 0
-        queue = [p['id'] for p in _queue(record, row[0])]
-        if queue != sent or k % REQUEST_EVERY == 0:
-            sent = queue
-            rec.add(c.REQUEST, tp.PACKAGE_QUEUE, stamp, make(
-                tp.PACKAGE_QUEUE, time=row[0], packages=[make(
-                    'apds_interfaces/msg/PackageRequest', id=p['id'], house_number=p['house'],
-                    location_x=p['location_x'], location_y=p['location_y'],
-                    delivery_time=p['delivery_time'], deadline=p['deadline'],
-                    arrival_time=p['arrival']) for p in _queue(record, row[0])]))
+        waiting = _waiting(record, row[0])
+        if waiting != sent or k % REQUEST_EVERY == 0:
+            sent = waiting
+            rec.add(c.REQUEST, tp.PACKAGE_QUEUE, stamp, queue(row[0], waiting))
         for topic, column in tp.POSES.items():
             rec.add(topic, tp.FLOAT64, stamp, make(tp.FLOAT64, data=row[cols.index(column)]))
         sec, nsec = divmod(ns[k], 1_000_000_000)

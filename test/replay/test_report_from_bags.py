@@ -180,12 +180,8 @@ def _stale_queue(rec: Recording) -> None:
     """The last /request still holds the delivered package."""
     p = rec.record['packages'][0]
     stamp, _ = rec.messages[c.REQUEST][-1]
-    rec.messages[c.REQUEST][-1] = (stamp, serialize(make(
-        tp.PACKAGE_QUEUE, time=rec.record['time'], packages=[make(
-            'apds_interfaces/msg/PackageRequest', id=p['id'], house_number=p['house'],
-            location_x=p['location_x'], location_y=p['location_y'],
-            delivery_time=p['delivery_time'], deadline=p['deadline'],
-            arrival_time=p['arrival'])]), tp.PACKAGE_QUEUE))
+    rec.messages[c.REQUEST][-1] = (stamp, serialize(bagcraft.queue(rec.record['time'], [p]),
+                                                    tp.PACKAGE_QUEUE))
 
 
 def _retype(rec: Recording) -> None:
