@@ -40,8 +40,8 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('bags', nargs='+', metavar='BAG', help='a bag folder (metadata.yaml + MCAP)')
     p.add_argument('--out', default='out/report', help='report folder (default out/report)')
     p.add_argument('--optimum', choices=('table', 'exact', 'none'), default='table',
-                   help="the optimal schedule beside the runs, as ./apds demo's --optimum; "
-                        "'none' for a scenario that is not a shipped one")
+                   help="the optimal schedule beside the runs, as ./apds demo's --optimum "
+                        '(none, saying why, for a scenario that is not a shipped one)')
     p.add_argument('--no-plots', action='store_true',
                    help='skip the pictures (plots and diagram)')
     p.add_argument('--force', action='store_true',
