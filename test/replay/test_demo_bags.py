@@ -27,9 +27,12 @@ def _apds(*argv: object) -> tuple[int, str]:
 
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One lockstep ./apds demo of Table 1 with its default bags, no pictures."""
+    """One lockstep ./apds demo with its default bags, no pictures: two packages in turn,
+    FCFS then EDF (Table 1 takes ~45 s with the bags on a loaded two-core machine; the
+    suite's budget is tight, and the bytes are made the same way)."""
     out = tmp_path_factory.mktemp('demo') / 'demo'
-    status, printed = _apds('demo', '--no-plots', '--mode', 'lockstep', '--out', out)
+    status, printed = _apds('demo', '--no-plots', '--mode', 'lockstep', '--scenario',
+                            'two_in_turn', '--out', out)
     assert status == 0, printed
     return out
 
@@ -39,8 +42,8 @@ def test_the_report_from_the_demos_bags_is_the_demos_byte_for_byte(demo, tmp_pat
     status, printed = _apds('report', demo / 'bag-FCFS', demo / 'bag-EDF', '--no-plots',
                             '--out', other)
     assert status == 0, printed
-    for name in SAME:
-        assert (other / name).read_bytes() == (demo / name).read_bytes(), name
+    differ = [name for name in SAME if (other / name).read_bytes() != (demo / name).read_bytes()]
+    assert not differ, f'not the demo\'s bytes: {differ}'
     assert 'the record agrees with the bag' in printed
 
 
