@@ -33,6 +33,7 @@ setup(
             f'ecs_sim = {PACKAGE}.ecs.node:main',
             f'ros_shim_bridge = {PACKAGE}.bridge.node:main',
             f'apds_bringup = {PACKAGE}.system.bringup:main',
+            f'apds_recorder = {PACKAGE}.record.node:main',
         ],
     },
 )

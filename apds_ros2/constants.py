@@ -67,6 +67,7 @@ DS_NODE: Final = 'ds'
 MANAGER_NODE: Final = 'apds_lifecycle_manager'
 SIM_NODE: Final = 'ecs_sim'
 BRIDGE_NODE: Final = 'ros_shim_bridge'
+RECORDER_NODE: Final = 'apds_recorder'      # writes the run's bag (apds_ros2/record)
 
 # --- Services (relative names resolve under the node) -------------------------------------
 SS_GET_STATE: Final = '~/get_state_snapshot'   # GetSchedulerState

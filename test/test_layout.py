@@ -40,6 +40,7 @@ MAY_IMPORT = {
     'analysis': SHARED | {'agv', 'scheduler', 'delivery', 'ecs', 'system'},
     'report': SHARED | {'analysis', 'ecs', 'system', 'agv', 'scheduler', 'delivery', 'manager'},
     'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench', 'tools.sim_endpoint'},
+    'record': SHARED | {'report.graph'},   # the bag's graph, captured as the demo captures it
     'system': None,     # the runners compose everything
     'tools': None,      # the commands use everything
 }

@@ -31,6 +31,7 @@ from apds_ros2.system.description import RESPAWN_JOIN_SETTLE_S, SystemOptions, c
 
 __all__ = ['RESPAWN_JOIN_SETTLE_S', 'ApdsSystem', 'RunOptions', 'config_dir', 'run_once']
 KILL_GRACE_S = 0.2          # ApdsSystem.kill: wall s between removing a node and destroying it
+RESULTS_WAIT_S = 5.0        # wall s the recorder is given to hear the simulator's record
 
 
 @dataclass
@@ -90,11 +91,13 @@ class ApdsSystem:
         self.options = options
         self.context = context
         self.sim: Node | None = None
+        self.recorder: Node | None = None
         self._destroyed: list[Node] = []            # killed or replaced (ids are not unique)
         self.respawned: list[str] = []
         self._warned = False
-        # The description's nodes in bring-up order, each as ApdsSystem.<attribute>.
-        for spec in d.NODES:
+        # The description's nodes in bring-up order, each as ApdsSystem.<attribute> (the
+        # recorder first, if the run is recorded: it hears the run from step 0).
+        for spec in d.nodes(options):
             if spec is d.SIM and not options.with_sim:
                 continue
             extra = {}
@@ -113,7 +116,8 @@ class ApdsSystem:
     @property
     def nodes(self) -> list[Node]:
         """The nodes now, in the description's order (the simulator only if there is one)."""
-        return [n for n in (getattr(self, s.attribute, None) for s in d.NODES) if n is not None]
+        return [n for n in (getattr(self, s.attribute, None) for s in d.nodes(self.options))
+                if n is not None]
 
     def run(self, progress: Callable[[ApdsSystem], None] | None = None,
             progress_period: float = 0.5) -> dict | None:
@@ -146,7 +150,31 @@ class ApdsSystem:
             raise TimeoutError(f'run did not finish within {self.options.timeout:.0f} s')
         if progress is not None:
             progress(self)
+        self.finish_recording()
         return self.sim.results() if self.sim is not None else None
+
+    def finish_recording(self) -> None:
+        """Close the run's bag once the simulator's record on /ecs/results is in it: at the
+        run's end it has been published; before it (a stop, a timeout) it is published now
+        with reason 'stopped'. Waits ``RESULTS_WAIT_S`` wall s for it at most, and says so if
+        it never came."""
+        recorder = self.recorder
+        if recorder is None or recorder.writer.closed:
+            return
+        ok = self.executor.context.ok()
+        if ok and self.sim is not None and not self.sim.finished:
+            self.sim.publish_record('stopped')
+        from rclpy.task import Future
+        never = Future()
+        deadline = time.monotonic() + RESULTS_WAIT_S
+        while ok and not recorder.results_heard and time.monotonic() < deadline:
+            self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+            ok = self.executor.context.ok()
+        if not recorder.results_heard:
+            recorder.get_logger().warning(
+                f'closing the bag without the simulator\'s record on {c.RESULTS}: '
+                + (f'none came within {RESULTS_WAIT_S:g} s' if ok else 'ROS was shut down'))
+        recorder.close()
 
     def kill(self, name: str) -> Node:
         """Take APDS node ``name`` out of the run as a crash would, with no transition and no
@@ -205,6 +233,7 @@ class ApdsSystem:
             destroy_node(node)
 
     def close(self) -> None:
+        self.finish_recording()
         self.executor.shutdown(timeout_sec=1.0)
         for node in self.nodes:
             self._destroy(node)

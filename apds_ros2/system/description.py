@@ -11,6 +11,7 @@ command lines can read it cheaply.
 from __future__ import annotations
 
 import importlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from apds_ros2 import constants as c
 PACKAGE = 'apds_ros2'
 RESPAWN_JOIN_SETTLE_S = 0.5    # a respawned node's join_settle (docs/reliability.md)
 RESPAWN_EXTERNAL = 'external'  # the manager's respawn mode when a supervisor restarts nodes
+PARAMETER_FILES = ('apds.yaml', 'ecs_sim.yaml', 'apds_recorder.yaml')   # in config/
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,11 @@ MANAGER = NodeSpec(c.MANAGER_NODE, 'lifecycle_manager', 'apds_ros2.manager.node'
 # Bring-up order: the simulator first, so that it is there when the nodes join; the manager
 # last, so that the nodes it manages are there when it starts bringing them up.
 NODES: tuple[NodeSpec, ...] = (SIM, AGV, SS_FCFS, SS_EDF, DS, MANAGER)
+# The recorder (apds_ros2/record): a node of the run only when its options ask for a bag
+# (``record``); not managed, not a lockstep member (it must never hold a step back), and made
+# before the others so that it hears the run from step 0.
+RECORDER = NodeSpec(c.RECORDER_NODE, 'apds_recorder', 'apds_ros2.record.node', 'RecorderNode',
+                    'recorder', False)
 MANAGED: tuple[NodeSpec, ...] = tuple(n for n in NODES if n.managed)
 MANAGED_NAMES: tuple[str, ...] = tuple(n.name for n in MANAGED)
 NAMES: tuple[str, ...] = tuple(n.name for n in NODES)
@@ -58,9 +65,15 @@ NAMES: tuple[str, ...] = tuple(n.name for n in NODES)
 LOCKSTEP_MEMBERS: tuple[str, ...] = tuple(n.name for n in NODES if n is not SIM)
 
 
+def nodes(options: SystemOptions) -> tuple[NodeSpec, ...]:
+    """The nodes of a run with ``options``, in bring-up order: the recorder first when the
+    run is recorded, then ``NODES``."""
+    return ((RECORDER,) if options.record else ()) + NODES
+
+
 def node(name: str) -> NodeSpec:
     """The node called ``name``."""
-    for spec in NODES:
+    for spec in (*NODES, RECORDER):
         if spec.name == name:
             return spec
     raise KeyError(f'no node {name!r} in the system; nodes: {NAMES}')
@@ -91,6 +104,7 @@ class SystemOptions:
     ds_overrides: dict[str, Any] = field(default_factory=dict)
     sim_overrides: dict[str, Any] = field(default_factory=dict)
     manager_overrides: dict[str, Any] = field(default_factory=dict)
+    record: str = ''                   # the bag folder to record the run into; '' = none
 
     def __post_init__(self) -> None:
         if self.mode not in c.MODES:
@@ -106,8 +120,7 @@ class SystemOptions:
 
     def ros_args(self) -> list[str]:
         """``--ros-args`` with the parameter files that exist (every node reads them all)."""
-        files = self.params_files or [str(config_dir() / 'apds.yaml'),
-                                      str(config_dir() / 'ecs_sim.yaml')]
+        files = self.params_files or [str(config_dir() / name) for name in PARAMETER_FILES]
         args = ['--ros-args']
         for f in files:
             if Path(f).is_file():
@@ -135,6 +148,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
             members = values.get('lockstep_participants', LOCKSTEP_MEMBERS)
             values['lockstep_participants'] = [*members, *extra_participants]
         return values
+    if spec is RECORDER:
+        return {'bag': options.record, 'run': run_json(options)}
     values = {'lockstep': options.lockstep}
     if spec is AGV:
         values.update(options.agv_overrides)
@@ -148,3 +163,17 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
     if restart and spec.managed:
         values['join_settle'] = RESPAWN_JOIN_SETTLE_S
     return values
+
+
+def run_json(options: SystemOptions) -> str:
+    """What a report needs to compute the optimum beside a recorded run (the demo's
+    OfflineOptions and the run's mode): the bag's ``apds.run`` (docs/recording.md)."""
+    from apds_ros2.agv.controllers import SPEC
+    from apds_ros2.agv.machine import AgvParams
+    from apds_ros2.delivery.machine import DsParams
+    return json.dumps({
+        'mode': options.mode, 'scenario': options.scenario, 'algorithm': options.algorithm,
+        'controller': options.agv_overrides.get('controller', SPEC),
+        'turn_clock': options.agv_overrides.get('turn_clock', AgvParams.turn_clock),
+        'direction_rule': options.ds_overrides.get('direction_rule', DsParams.direction_rule),
+        'real_time_factor': float(options.real_time_factor)}, sort_keys=True)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from apds_ros2 import constants as c
 from apds_ros2.algorithm import parse_algorithm
+from apds_ros2.record.target import add_record
 from apds_ros2.tools.options import (
     USAGE_ERROR,
     CommandLineError,
@@ -280,6 +281,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument('--results', default='', help='write the simulator results JSON here')
     p.add_argument('--no-sim', action='store_true',
                    help='APDS only: drive an external simulator (./apds sim, or the bridge)')
+    add_record(p)
     return p
 
 
@@ -293,6 +295,7 @@ def run(argv: Sequence[str]) -> int:
     options = run_options(args, args.algorithm, args.results, check=not args.no_sim)
     options.with_sim = not args.no_sim
     options.timeout = float('inf')
+    options.record = args.record
     try:
         results = run_once(options, progress=None if args.no_sim else _progress_line('run'))
     except KeyboardInterrupt:
