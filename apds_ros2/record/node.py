@@ -22,7 +22,9 @@ import sys
 from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from apds_ros2 import constants as c
@@ -55,9 +57,11 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(c.RECORDER_NODE, **kwargs)
         bag = declare(self, 'bag', '', 'the bag folder to write (must not exist yet)')
-        # (an empty list in a parameter file reads as None)
-        self._only = set(declare(self, 'topics', [], 'topics to record; empty: every '
-                                 'topic with a publisher') or ())
+        # Declared by type: an empty list has none (it reads as None, from a file too).
+        self._only = set(self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, (
+            ParameterDescriptor(name='topics', type=ParameterType.PARAMETER_STRING_ARRAY,
+                                description='topics to record; empty: every topic with a '
+                                            'publisher'))).value or ())
         period = declare(self, 'discovery_period', 0.1,
                          'wall s between looks for new topics', low=0.01)
         limit = declare(self, 'queue_limit', 50_000,

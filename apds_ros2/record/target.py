@@ -37,6 +37,6 @@ def bag_argument(text: str) -> str:
 
 def add_record(parser: argparse.ArgumentParser, what: str = 'the run') -> None:
     """``--record DIR`` on a command."""
-    parser.add_argument('--record', type=bag_argument, default='', metavar='DIR',
+    parser.add_argument('--record', type=bag_argument, default=None, metavar='DIR',
                         help=f'record {what} as a rosbag2 bag (MCAP) into the new folder DIR '
                              '(docs/recording.md)')

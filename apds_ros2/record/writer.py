@@ -139,9 +139,11 @@ class BagWriter:
                 self.stop(f'write failed: {exc}')
 
     # --- the end ---------------------------------------------------------------------------
-    def close(self, wait_s: float = CLOSE_WAIT_S) -> bool:
+    def close(self, wait_s: float | None = None) -> bool:
         """Finish the bag: True when it is whole (up to where it stopped), False when it had
-        to be removed. Waits ``wait_s`` wall s for the writer thread at most."""
+        to be removed. Waits ``wait_s`` (default ``CLOSE_WAIT_S``) wall s for the writer
+        thread at most."""
+        wait_s = CLOSE_WAIT_S if wait_s is None else wait_s
         if self.closed:
             return self.path.is_dir()
         self.closed = True

@@ -295,7 +295,7 @@ def run(argv: Sequence[str]) -> int:
     options = run_options(args, args.algorithm, args.results, check=not args.no_sim)
     options.with_sim = not args.no_sim
     options.timeout = float('inf')
-    options.record = args.record
+    options.record = args.record or ''
     try:
         results = run_once(options, progress=None if args.no_sim else _progress_line('run'))
     except KeyboardInterrupt:
