@@ -41,6 +41,10 @@ FORMAT = '1'                      # custom_data apds.format
 ROS_DISTRO = 'jazzy'              # metadata.yaml ros_distro, as ros2 bag on Jazzy writes it
 IDLE_WAIT_S = 0.02                # the writer thread's nap when the queue is empty
 CLOSE_WAIT_S = 10.0               # wall s close() waits for the writer to finish at most
+# MCAP chunk size: rosbags buffers 1 MiB before it writes a chunk; a chunk is written from
+# 256 KiB on, so that a crash loses less and a full disk shows during the run (rosbag2's
+# MCAP default is 768 KiB).
+CHUNK_BYTES = 256 * 1024
 _STOP = object()                  # the queue's last item
 
 
@@ -133,6 +137,9 @@ class BagWriter:
                 else:
                     writer.write(connections[topic], stamp, data)
                     self.written += 1
+                    storage = writer.storage
+                    if storage.chunk.bio.tell() >= CHUNK_BYTES:
+                        storage.close_chunk()
             except Exception as exc:         # ENOSPC, EIO, ...: the recording ends here
                 if topic is not None:
                     self.dropped += 1
@@ -161,6 +168,7 @@ class BagWriter:
             self._writer.close()
             _set_ros_distro(self.path / 'metadata.yaml')
         except Exception as exc:
+            self.stop(f'closing the bag failed: {exc}')
             with contextlib.suppress(Exception):   # the bag is removed either way
                 self._writer.abort()
             return self._remove(f'the bag could not be closed: {exc}')

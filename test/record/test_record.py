@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import struct
+import subprocess
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -23,21 +25,24 @@ pytestmark = pytest.mark.system
 SCENARIO = 'single'
 
 
-def _run(tmp: Path, name: str, record: bool):
+def _run(tmp: Path, name: str, bag: Path | None, params: list[str] = ()) -> tuple[Path, float]:
+    """One lockstep run of SCENARIO, recorded into ``bag``; its results file and wall s."""
     from apds_ros2.system.bringup import RunOptions, run_once
+    from apds_ros2.system.description import PARAMETER_FILES, config_dir
     results = tmp / f'{name}.json'
-    bag = tmp / f'bag-{name}'
+    files = [str(config_dir() / f) for f in PARAMETER_FILES] + list(params)
+    t0 = time.monotonic()
     run_once(RunOptions(scenario=SCENARIO, results_file=str(results), timeout=120.0,
-                        record=str(bag) if record else ''))
-    return results, bag
+                        record=str(bag) if bag else '', params_files=files))
+    return results, time.monotonic() - t0
 
 
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('record')
-    recorded, bag = _run(tmp, 'recorded', True)
-    plain, _ = _run(tmp, 'plain', False)
-    return {'results': recorded, 'bag': bag, 'plain': plain}
+    recorded, _ = _run(tmp, 'recorded', tmp / 'bag')
+    plain, wall = _run(tmp, 'plain', None)
+    return {'results': recorded, 'bag': tmp / 'bag', 'plain': plain, 'wall': wall}
 
 
 def _mcap(bag: Path) -> Path:
@@ -184,7 +189,7 @@ def test_poses_are_the_trace_stamped_in_sim_time(runs, decoded):
         assert got == [row[i] for row in trace], topic
     end = round(results['time'] * 1e9)
     everything = [m.log_time for *_, m, _v in messages]
-    assert 0 <= min(everything) and max(everything) <= end
+    assert min(everything) >= 0 and max(everything) <= end
     for topic, s in stamps.items():
         assert s == sorted(s), topic
 
@@ -203,10 +208,95 @@ def test_a_second_reader_deserialises_everything(runs, decoded):
     _, _, messages = decoded
     with AnyReader([runs['bag']]) as reader:
         n = 0
-        for conn, stamp, raw in reader.messages():
+        for conn, _stamp, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
             n += 1
         assert n == len(messages)
         clock = next(conn for conn in reader.connections if conn.topic == c.CLOCK)
         first = next(raw for _c, _t, raw in reader.messages(connections=[clock]))
         assert struct.unpack('<iI', first[4:12]) == (0, 0)
+
+
+# --- a full disk, a blocked disk, refusals -------------------------------------------------
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 256 KiB tmpfs (the tests run as root): a bag of the run cannot fit in it."""
+    disk = tmp_path / 'disk'
+    disk.mkdir()
+    subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=256k', 'tmpfs', str(disk)],
+                   check=True)
+    try:
+        yield disk
+    finally:
+        subprocess.run(['umount', '-l', str(disk)], check=False)
+
+
+def _consistent_or_gone(bag: Path) -> dict | None:
+    """The bag's apds.recorder when a whole bag is left (its MCAP readable to the end and as
+    many messages as metadata.yaml says), None when it was removed."""
+    if not bag.exists():
+        return None
+    from mcap.reader import make_reader
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    with _mcap(bag).open('rb') as f:
+        n = sum(1 for _ in make_reader(f).iter_messages())
+    assert n == info['message_count']
+    return json.loads(info['custom_data']['apds.recorder'])
+
+
+def test_a_full_disk_loses_the_recording_not_the_run(runs, small_disk, tmp_path, capfd):
+    bag = small_disk / 'bag'
+    results, _ = _run(tmp_path, 'full', bag)
+    log = capfd.readouterr().err
+    assert results.read_bytes() == runs['plain'].read_bytes()
+    assert 'recording stopped' in log and 'No space left on device' in log
+    recorder = _consistent_or_gone(bag)
+    if recorder is None:
+        assert f'bag {bag} removed' in log
+    else:
+        assert 'No space left' in recorder['stopped'] and recorder['dropped'] > 0
+    assert not list(small_disk.glob('**/*.tmp'))
+
+
+def test_a_blocked_disk_loses_the_recording_not_the_pace(runs, tmp_path, capfd, monkeypatch):
+    """Every write blocks (a disk that never answers): the queue fills, the recording stops
+    with its reason, the run keeps its pace and results, the bag is removed at the end."""
+    import threading
+
+    from rosbags.rosbag2 import Writer
+
+    from apds_ros2.record import writer as bag_writer
+    release = threading.Event()
+
+    def blocked(self, connection, timestamp, data):
+        release.wait(30)
+        raise OSError(5, 'Input/output error')
+    monkeypatch.setattr(Writer, 'write', blocked)
+    monkeypatch.setattr(bag_writer, 'CLOSE_WAIT_S', 0.5)
+    params = tmp_path / 'recorder.yaml'
+    params.write_text('apds_recorder:\n  ros__parameters:\n    queue_limit: 200\n')
+    bag = tmp_path / 'bag'
+    try:
+        results, wall = _run(tmp_path, 'blocked', bag, [str(params)])
+    finally:
+        release.set()
+    log = capfd.readouterr().err
+    assert results.read_bytes() == runs['plain'].read_bytes()
+    assert 'recording stopped' in log and 'the writer fell behind' in log
+    assert f'bag {bag} removed' in log and not bag.exists()
+    # at its usual pace: the plain run's wall time, plus the waits for the writer at the end
+    assert wall < 2.0 * runs['wall'] + bag_writer.CLOSE_WAIT_S + 3.0
+
+
+@pytest.mark.parametrize('case', ['exists', 'parent is a file', 'empty'])
+def test_record_refused_before_anything_starts(tmp_path, capsys, case):
+    from apds_ros2.tools.cli import main
+    target = {'exists': tmp_path, 'parent is a file': tmp_path / 'f' / 'bag',
+              'empty': ''}[case]
+    (tmp_path / 'f').write_text('')
+    results = tmp_path / 'never.json'
+    code = main(['run', '--scenario', SCENARIO, '--results', str(results),
+                 '--record', str(target)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and '--record' in err[0], err
+    assert not results.exists()
