@@ -84,6 +84,31 @@ def late_joiners_enabled() -> bool:
         return False
 
 
+def close_recording(recorder: Any, executor: Any, sim: Any = None) -> bool:
+    """Close a recorder's bag once the simulator's record on /ecs/results is in it: at the
+    run's end the simulator has published it; before the end (a stop, Ctrl-C, a timeout) the
+    simulator ``sim`` in this process publishes it now with reason 'stopped'. ``executor``
+    (spinning the simulator and the recorder) is spun ``RESULTS_WAIT_S`` wall s at most for
+    it, and the log says so if it never came. Whether the bag is whole (RecorderNode.close).
+    """
+    if recorder.writer.closed:
+        return recorder.writer.path.is_dir()
+    ok = executor.context.ok()
+    if ok and sim is not None and not sim.finished:
+        sim.publish_record('stopped')
+    from rclpy.task import Future
+    never = Future()
+    deadline = time.monotonic() + RESULTS_WAIT_S
+    while ok and not recorder.results_heard and time.monotonic() < deadline:
+        executor.spin_until_future_complete(never, timeout_sec=0.05)
+        ok = executor.context.ok()
+    if not recorder.results_heard:
+        recorder.get_logger().warning(
+            f'closing the bag without the simulator\'s record on {c.RESULTS}: '
+            + (f'none came within {RESULTS_WAIT_S:g} s' if ok else 'ROS was shut down'))
+    return recorder.close()
+
+
 class ApdsSystem:
     """The nodes of one run, in one context, spun by one executor."""
 
@@ -154,27 +179,9 @@ class ApdsSystem:
         return self.sim.results() if self.sim is not None else None
 
     def finish_recording(self) -> None:
-        """Close the run's bag once the simulator's record on /ecs/results is in it: at the
-        run's end it has been published; before it (a stop, a timeout) it is published now
-        with reason 'stopped'. Waits ``RESULTS_WAIT_S`` wall s for it at most, and says so if
-        it never came."""
-        recorder = self.recorder
-        if recorder is None or recorder.writer.closed:
-            return
-        ok = self.executor.context.ok()
-        if ok and self.sim is not None and not self.sim.finished:
-            self.sim.publish_record('stopped')
-        from rclpy.task import Future
-        never = Future()
-        deadline = time.monotonic() + RESULTS_WAIT_S
-        while ok and not recorder.results_heard and time.monotonic() < deadline:
-            self.executor.spin_until_future_complete(never, timeout_sec=0.05)
-            ok = self.executor.context.ok()
-        if not recorder.results_heard:
-            recorder.get_logger().warning(
-                f'closing the bag without the simulator\'s record on {c.RESULTS}: '
-                + (f'none came within {RESULTS_WAIT_S:g} s' if ok else 'ROS was shut down'))
-        recorder.close()
+        """Close the run's bag once the simulator's record is in it (``close_recording``)."""
+        if self.recorder is not None:
+            close_recording(self.recorder, self.executor, self.sim)
 
     def kill(self, name: str) -> Node:
         """Take APDS node ``name`` out of the run as a crash would, with no transition and no

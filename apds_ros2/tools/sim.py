@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.record.target import add_record
 from apds_ros2.tools.options import (
     CommandLineError,
     add_algorithm,
@@ -60,6 +61,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument('--duration', type=positive, default=math.inf,
                    help='stop by itself after this many wall seconds (default: run until '
                         'Ctrl-C)')
+    add_record(p, "the simulator's run (every topic of the graph, the APDS's too)")
     return p
 
 
@@ -85,7 +87,11 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     rclpy.init(args=simulator_args(prog), context=context)
     nodes: list[Any] = []
     executor = None
+    recorder = None
     try:
+        if args.record:     # first: it hears the run from its start
+            recorder = _recorder(args, context)
+            nodes.append(recorder)
         try:
             nodes.append(EcsSimNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in sim_params.items()]))
@@ -93,7 +99,7 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
         except OSError as exc:
             raise CommandLineError(f'--port: cannot serve on {args.host}:{args.port}: '
                           f'{exc.strerror or exc} (another simulator running?)') from exc
-        sim, shim = nodes
+        sim, shim = nodes[-2:]
         executor = make_executor(args.executor, context)
         for node in nodes:
             executor.add_node(node)
@@ -102,6 +108,10 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if recorder is not None and executor is not None:
+            from apds_ros2.system.bringup import close_recording
+            sims = [n for n in nodes if isinstance(n, EcsSimNode)]
+            close_recording(recorder, executor, sims[0] if sims else None)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         for node in reversed(nodes):
@@ -110,6 +120,18 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
             rclpy.shutdown(context=context)
     print('stopped.', flush=True)
     return 0
+
+
+def _recorder(args: argparse.Namespace, context: Any) -> Any:
+    """The recorder of ``--record``, with the description's parameters for this run."""
+    from rclpy.parameter import Parameter
+
+    from apds_ros2.system import description as d
+    options = d.SystemOptions(mode=c.REALTIME, scenario=args.scenario,
+                              algorithm=args.algorithm, real_time_factor=float(args.rtf),
+                              record=args.record)
+    return d.RECORDER.node_class()(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in d.parameters(d.RECORDER, options).items()])
 
 
 def _announce(args: argparse.Namespace, shim: Any, sim: Any) -> None:
