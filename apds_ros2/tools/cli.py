@@ -121,6 +121,8 @@ def demo_parser() -> argparse.ArgumentParser:
             '  displacement-<ALG>.png    e(t) against eps1, eps2 and the half-width\n'
             '  gantt-<ALG>.png           per package: wait, travel, delivery, deadline\n'
             '  lateness.png              lateness per package, algorithms side by side\n'
+            '  bag-<ALG>/                each run as a rosbag2 bag (metadata.yaml, MCAP):\n'
+            '                            every topic, sim time (docs/recording.md; --no-record)\n'
             '\nexit status: 0 when every run delivered everything, 1 otherwise.'))
     add_run_options(p)
     p.add_argument('--algorithms', default='FCFS,EDF',
@@ -133,6 +135,8 @@ def demo_parser() -> argparse.ArgumentParser:
     p.add_argument('--no-plots', action='store_true',
                    help='skip the pictures (plots and diagram); the tables and graph.json are '
                         'still written')
+    p.add_argument('--no-record', action='store_true',
+                   help="do not record each run as a bag (default: <out>/bag-<ALG>/)")
     return p
 
 
@@ -151,7 +155,12 @@ def demo(argv: Sequence[str]) -> int:
         p.error('--algorithms names no algorithm')
     for alg in algorithms:          # refused before anything is made
         run_options(args, alg, str(Path(args.out) / f'sim-{alg}.json'), results_option='--out')
+    bags = {} if args.no_record else {alg: _demo_bag(Path(args.out), alg) for alg in algorithms}
     out = output_folder(args.out)
+    for bag in bags.values():       # the bags of an earlier demo into the same folder
+        if bag.is_dir():
+            import shutil
+            shutil.rmtree(bag)
     from apds_ros2.report import table
     from apds_ros2.report.graph import GraphCapture, missing
     from apds_ros2.system.bringup import run_once
@@ -160,7 +169,7 @@ def demo(argv: Sequence[str]) -> int:
     started = time.monotonic()
     # The first run here (its graph is captured for the diagram), the others meanwhile in a
     # process of their own on the second DDS domain: two cores, and the runs do not meet.
-    worker, later = _start_elsewhere(args, algorithms[1:], out)
+    worker, later = _start_elsewhere(args, algorithms[1:], out, bags)
     try:
         for index, alg in enumerate(algorithms):
             if index == 0:
@@ -171,8 +180,9 @@ def demo(argv: Sequence[str]) -> int:
                     capture.offer(system)
 
                 t0 = time.monotonic()
-                results = run_once(run_options(args, alg, str(out / f'sim-{alg}.json')),
-                                   progress=progress)
+                options = _with_record(run_options(args, alg, str(out / f'sim-{alg}.json')),
+                                       bags.get(alg))
+                results = run_once(options, progress=progress)
                 if sys.stdout.isatty():
                     print()
                 wall = time.monotonic() - t0
@@ -239,6 +249,8 @@ def demo(argv: Sequence[str]) -> int:
     _say(f'report: {out}/report.md; files written ({time.monotonic() - started:.1f} s wall):')
     for path in sorted(set(written + sims), key=lambda q: q.name):
         _say(f'  {path}')
+    for bag in bags.values():
+        _say(f'  {bag}/' if bag.is_dir() else f'  {bag}/: not recorded (see the log above)')
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
 
 
@@ -254,8 +266,28 @@ def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float, list[
     return results, time.monotonic() - t0, lines
 
 
-def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
-                     out: Path) -> tuple[ProcessPoolExecutor | None, dict[str, Future]]:
+def _demo_bag(out: Path, alg: str) -> Path:
+    """The demo's bag of ``alg``'s run: ``<out>/bag-<ALG>``. One an earlier demo left there
+    is replaced; anything else in its place is refused (``--out``)."""
+    from apds_ros2.record.target import bag_problem
+    bag = out / f'bag-{alg}'
+    if bag.is_dir() and all(f.name == 'metadata.yaml' or f.suffix == '.mcap'
+                            for f in bag.iterdir()):
+        return bag
+    problem = bag_problem(bag)
+    if problem is not None:
+        raise CommandLineError(f'--out: cannot record into {bag}: {problem}')
+    return bag
+
+
+def _with_record(options: RunOptions, bag: Path | None) -> RunOptions:
+    options.record = str(bag) if bag is not None else ''
+    return options
+
+
+def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str], out: Path,
+                     bags: dict[str, Path]) -> tuple[ProcessPoolExecutor | None,
+                                                     dict[str, Future]]:
     """A worker process, and in it the runs of ``algorithms`` one after another on the second
     DDS domain (constants.SECOND_DOMAIN_OFFSET), beside the run in this process; the worker
     then draws half the report's plots."""
@@ -267,8 +299,8 @@ def _start_elsewhere(args: argparse.Namespace, algorithms: Sequence[str],
     from apds_ros2.tools.sim_endpoint import second_domain
     pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
     domain = second_domain()
-    futures = {alg: pool.submit(_run_in_domain,
-                                run_options(args, alg, str(out / f'sim-{alg}.json')), domain)
+    futures = {alg: pool.submit(_run_in_domain, _with_record(
+                   run_options(args, alg, str(out / f'sim-{alg}.json')), bags.get(alg)), domain)
                for alg in algorithms}
     return pool, futures
 
