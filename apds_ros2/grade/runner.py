@@ -57,6 +57,7 @@ class CaseSpec:
     plots: bool = True
     hidden: list[str] = field(default_factory=list)   # emptied for the program: the other
                                                       # submissions, the grade's own outputs
+    record: bool = False               # the case's run as a bag in ``out``/bag/
 
 
 def wall_limit(spec: CaseSpec) -> float:
@@ -115,7 +116,11 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
     try:
         with netns:
             sock = netns.listen('127.0.0.1', c.SHIM_PORT)
-            sim, shim, executor, context = _simulator(scenario_file, spec.rtf, sock)
+            bag = out / 'bag' if spec.record else None
+            if bag is not None and bag.is_dir():
+                shutil.rmtree(bag)                 # an earlier grade's
+            sim, shim, executor, context, recorder = _simulator(scenario_file, spec.rtf, sock,
+                                                                bag)
             try:
                 limits = Limits(**spec.limits) if spec.limits else Limits(
                     cpu_s=wall_limit(spec) + 30.0)
@@ -132,7 +137,7 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
                 results = sim.results()
                 record['endpoint'] = shim.stats()
             finally:
-                _shut(sim, shim, executor, context)
+                _shut(sim, shim, executor, context, recorder)
     finally:
         if sandbox is not None:
             sandbox.close()
@@ -140,14 +145,17 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
         lock.close()
     record.update(passed=verdict.passed, points=case.points if verdict.passed else 0,
                   reason=verdict.reason, decided_at=verdict.time, evidence=judge.evidence,
-                  files=[f for f in FILES if f not in ('path.png', 'e.png') or spec.plots])
+                  files=[f for f in FILES if f not in ('path.png', 'e.png') or spec.plots]
+                  + (['bag/'] if spec.record and (out / 'bag').is_dir() else []))
     _write_evidence(out, results, record, spec.plots)
     return record
 
 
-def _simulator(scenario_file: Path, rtf: float, sock: Any) -> tuple[Any, Any, Any, Any]:
+def _simulator(scenario_file: Path, rtf: float, sock: Any,
+               bag: Path | None = None) -> tuple[Any, Any, Any, Any, Any]:
     """The case's simulator and endpoint (serving on ``sock``), in a context of their own,
-    with an executor this process spins itself (the judge reads the World between slices)."""
+    with an executor this process spins itself (the judge reads the World between slices);
+    and the recorder of the case's bag beside them (made first), when ``bag`` is given."""
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
@@ -158,15 +166,25 @@ def _simulator(scenario_file: Path, rtf: float, sock: Any) -> tuple[Any, Any, An
     context = Context()
     rclpy.init(args=simulator_args('grade'), context=context,
                signal_handler_options=SignalHandlerOptions.NO)
+    recorder = None
+    if bag is not None:
+        from rclpy.parameter import Parameter
+
+        from apds_ros2.system import description as d
+        options = d.SystemOptions(mode=c.REALTIME, scenario=str(scenario_file),
+                                  real_time_factor=float(rtf), record=str(bag))
+        recorder = d.RECORDER.node_class()(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in d.parameters(d.RECORDER, options).items()])
     sim, shim = endpoint_nodes(
         context, {'mode': 'realtime', 'real_time_factor': float(rtf),
                   'scenario_file': str(scenario_file), 'stop_at_end': False},
         port=c.SHIM_PORT, shim_params={'rate_limit': RATE_LIMIT, 'rate_burst': RATE_BURST},
         host='127.0.0.1', listen_socket=sock)
     executor = make_executor(c.EVENTS_EXECUTOR, context)
-    executor.add_node(sim)
-    executor.add_node(shim)
-    return sim, shim, executor, context
+    for node in (recorder, sim, shim):
+        if node is not None:
+            executor.add_node(node)
+    return sim, shim, executor, context, recorder
 
 
 def _watch(spec: CaseSpec, case: gc.Case, sim: Any, shim: Any, executor: Any, proc: Any,
@@ -203,12 +221,15 @@ def _watch(spec: CaseSpec, case: gc.Case, sim: Any, shim: Any, executor: Any, pr
             return judge.timeout(sim.world, why), judge
 
 
-def _shut(sim: Any, shim: Any, executor: Any, context: Any) -> None:
+def _shut(sim: Any, shim: Any, executor: Any, context: Any, recorder: Any = None) -> None:
     import rclpy
 
     from apds_ros2.node_support import destroy_node
+    if recorder is not None:     # the simulator's record in the bag, then the bag closed
+        from apds_ros2.system.bringup import close_recording
+        close_recording(recorder, executor, sim)
     executor.shutdown(timeout_sec=1.0)
-    for node in (shim, sim):
+    for node in (shim, sim, *([recorder] if recorder is not None else [])):
         destroy_node(node)
     if context.ok():
         rclpy.shutdown(context=context)

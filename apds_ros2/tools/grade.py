@@ -90,6 +90,9 @@ def parser(prog: str) -> argparse.ArgumentParser:
                    help="wall seconds each case may take at most (default: the case's own "
                         'limit at 2x plus a start-up grace)')
     p.add_argument('--no-plots', action='store_true', help='skip the path and e(t) pictures')
+    p.add_argument('--record', action='store_true',
+                   help="record each case's run as a rosbag2 bag in caseN/bag/ "
+                        '(docs/recording.md)')
     return p
 
 
@@ -165,12 +168,14 @@ def stage(sub: Submission, into: Path) -> Path | None:
 
 
 def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: float,
-              plots: bool, hidden: Sequence[str] = (), say: Any = print) -> dict[str, Any]:
+              plots: bool, hidden: Sequence[str] = (), say: Any = print,
+              record: bool = False) -> dict[str, Any]:
     """Every chosen case of ``sub``, side by side; its grade (also written into ``out``)."""
     out.mkdir(parents=True, exist_ok=True)
     staged = stage(sub, out / 'program')
     procs: list[tuple[gc.Case, subprocess.Popen, Path]] = []
-    specs = {c.number: _spec(c, sub, staged, out, timeout, plots, hidden) for c in chosen}
+    specs = {c.number: _spec(c, sub, staged, out, timeout, plots, hidden, record)
+             for c in chosen}
     longest = max(wall_limit(spec) for spec in specs.values())
     say(f'grading {sub.name}: cases {", ".join(str(c.number) for c in chosen)}, side by side '
         f'(at most {longest:.0f} s)')
@@ -200,10 +205,11 @@ def grade_one(sub: Submission, out: Path, chosen: Sequence[gc.Case], timeout: fl
 
 
 def _spec(case: gc.Case, sub: Submission, staged: Path | None, out: Path, timeout: float,
-          plots: bool, hidden: Sequence[str]) -> CaseSpec:
+          plots: bool, hidden: Sequence[str], record: bool = False) -> CaseSpec:
     return CaseSpec(case=case.number, out=str(out / f'case{case.number}'),
                     program_dir=str(staged) if staged else '', entry=sub.entry,
-                    command=sub.command, timeout_s=timeout, plots=plots, hidden=list(hidden))
+                    command=sub.command, timeout_s=timeout, plots=plots, hidden=list(hidden),
+                    record=record)
 
 
 def _collect(case: gc.Case, folder: Path, returncode: int | None) -> dict[str, Any]:
@@ -264,7 +270,8 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds grade') -> int:
     try:
         for sub in subs:
             out = base / sub.label if several else base
-            grade = grade_one(sub, out, chosen, args.timeout, not args.no_plots, hidden)
+            grade = grade_one(sub, out, chosen, args.timeout, not args.no_plots, hidden,
+                              record=args.record)
             print(f'\n{sub.name}: {grade["points"]}/{grade["max_points"]} points\n')
             print(table(grade))
             print(f'\nreport: {out / "report.md"}  (grade.json, junit.xml, per case: '
