@@ -50,6 +50,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     'latency': ('bench_latency.py', 'realtime 2x: /displacement -> AGV reaction and command'),
     'realtime': ('bench_realtime_factor.py', "the simulator's achieved real-time factor"),
     'shim': ('bench_shim_load.py', 'the ros_shim endpoint: requests/s and latency'),
+    'record': ('bench_record.py', 'lockstep Table 1 with and without --record: slowdown, bag'),
     'speed': ('bench_speed.py', 'lockstep Table 1 as a multiple of real time, idle and loaded'),
 }
 
