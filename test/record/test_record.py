@@ -300,3 +300,21 @@ def test_record_refused_before_anything_starts(tmp_path, capsys, case):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and '--record' in err[0], err
     assert not results.exists()
+
+
+@pytest.mark.parametrize('command', ['sim', 'demo'])
+def test_record_refused_on_sim_and_demo(tmp_path, capsys, command):
+    """./apds sim --record into an existing folder; ./apds demo when something that is not a
+    bag sits where its bag-<ALG> goes: one line, exit 2, nothing written."""
+    from apds_ros2.tools.cli import main
+    if command == 'sim':
+        argv = ['sim', '--port', '0', '--duration', '1', '--record', str(tmp_path)]
+    else:
+        (tmp_path / 'bag-FCFS').write_text('not a bag')
+        argv = ['demo', '--scenario', SCENARIO, '--algorithms', 'FCFS', '--out', str(tmp_path)]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert ('--record' if command == 'sim' else 'bag-FCFS') in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
