@@ -106,6 +106,7 @@ class Definitions:
         self.typestore: Typestore = get_typestore(Stores.ROS2_JAZZY)
         self._texts: dict[str, str] = {}
         self._known: dict[str, Definition] = {}
+        self._registered: set[str] = set()
 
     def get(self, msgtype: str) -> Definition:
         """The definition of ``msgtype`` ('pkg/msg/Type'); DefinitionError if not installed."""
@@ -115,8 +116,11 @@ class Definitions:
         msgdef, texts = full_text(msgtype, self._texts)
         types = {}
         for name, text in texts.items():
-            types.update(get_types_from_msg(text, name))
-        self.typestore.register(types)
+            if name not in self._registered:      # each text parsed once (a slow parser)
+                self._registered.add(name)
+                types.update(get_types_from_msg(text, name))
+        if types:
+            self.typestore.register(types)
         known = self._known[msgtype] = Definition(
             msgtype, msgdef, self.typestore.hash_rihs01(msgtype))
         return known

@@ -39,6 +39,7 @@ from apds_ros2.record.target import bag_problem
 
 FORMAT = '1'                      # custom_data apds.format
 ROS_DISTRO = 'jazzy'              # metadata.yaml ros_distro, as ros2 bag on Jazzy writes it
+ROSBAGS_DISTRO = 'rosbags'        # ... where rosbags writes its own name
 IDLE_WAIT_S = 0.02                # the writer thread's nap when the queue is empty
 CLOSE_WAIT_S = 10.0               # wall s close() waits for the writer to finish at most
 # MCAP chunk size: rosbags buffers 1 MiB before it writes a chunk; a chunk is written from
@@ -182,14 +183,14 @@ class BagWriter:
 
 
 def _set_ros_distro(metadata: Path) -> None:
-    """metadata.yaml's ros_distro as a Jazzy recorder writes it (rosbags writes its own
-    name), replaced atomically."""
-    from ruamel.yaml import YAML
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    data = yaml.load(metadata.read_text())
-    data['rosbag2_bagfile_information']['ros_distro'] = ROS_DISTRO
+    """metadata.yaml's ros_distro as a Jazzy recorder writes it (rosbags writes its own name
+    there, the file's last top-level key of rosbag2_bagfile_information), replaced
+    atomically."""
+    text = metadata.read_text()
+    ours = f'\n  ros_distro: {ROSBAGS_DISTRO}\n'
+    if ours not in text:
+        raise ValueError(f'{metadata}: no ros_distro line to set')
+    head, _, tail = text.rpartition(ours)
     tmp = metadata.with_suffix('.yaml.tmp')
-    with tmp.open('w') as f:
-        yaml.dump(data, f)
+    tmp.write_text(f'{head}\n  ros_distro: {ROS_DISTRO}\n{tail}')
     tmp.replace(metadata)
