@@ -136,9 +136,16 @@ class BagWriter:
                         stamp, definition.msgtype, msgdef=definition.msgdef,
                         rihs01=definition.rihs01, offered_qos_profiles=[qos])
                 else:
-                    writer.write(connections[topic], stamp, data)
-                    self.written += 1
+                    # Writer.write's bookkeeping without its check that the connection is
+                    # one of its own (a scan of them all, field by field, per message); the
+                    # storage writes the record.
+                    connection = connections[topic]
                     storage = writer.storage
+                    storage.write(connection, stamp, data)
+                    writer.counts[connection.id] += 1
+                    writer.min_timestamp = min(stamp, writer.min_timestamp)
+                    writer.max_timestamp = max(stamp, writer.max_timestamp)
+                    self.written += 1
                     if storage.chunk.bio.tell() >= CHUNK_BYTES:
                         storage.close_chunk()
             except Exception as exc:         # ENOSPC, EIO, ...: the recording ends here

@@ -263,7 +263,7 @@ def test_a_blocked_disk_loses_the_recording_not_the_pace(runs, tmp_path, capfd, 
     with its reason, the run keeps its pace and results, the bag is removed at the end."""
     import threading
 
-    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.storage_mcap import McapWriter
 
     from apds_ros2.record import writer as bag_writer
     release = threading.Event()
@@ -271,7 +271,7 @@ def test_a_blocked_disk_loses_the_recording_not_the_pace(runs, tmp_path, capfd, 
     def blocked(self, connection, timestamp, data):
         release.wait(30)
         raise OSError(5, 'Input/output error')
-    monkeypatch.setattr(Writer, 'write', blocked)
+    monkeypatch.setattr(McapWriter, 'write', blocked)
     monkeypatch.setattr(bag_writer, 'CLOSE_WAIT_S', 0.5)
     params = tmp_path / 'recorder.yaml'
     params.write_text('apds_recorder:\n  ros__parameters:\n    queue_limit: 200\n')
