@@ -318,3 +318,22 @@ def test_record_refused_on_sim_and_demo(tmp_path, capsys, command):
     assert code == 2 and len(err) == 1, err
     assert ('--record' if command == 'sim' else 'bag-FCFS') in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_sim_records_until_stopped_with_the_stopped_record(tmp_path, capfd):
+    """./apds sim --record: stopped by --duration, the simulator's record goes out with reason
+    'stopped' and is the bag's last /ecs/results; the bag is whole."""
+    from rosbags.highlevel import AnyReader
+
+    from apds_ros2.tools.cli import main
+    bag = tmp_path / 'sim-bag'
+    assert main(['sim', '--port', '0', '--duration', '2', '--record', str(bag)]) == 0
+    assert 'stopped.' in capfd.readouterr().out
+    assert _consistent_or_gone(bag) == {'dropped': 0, 'stopped': None}
+    with AnyReader([bag]) as reader:
+        records = [reader.deserialize(raw, conn.msgtype) for conn, _t, raw in reader.messages()
+                   if conn.topic == c.RESULTS]
+        topics = {conn.topic for conn in reader.connections}
+    assert [r.reason for r in records] == ['stopped']
+    assert json.loads(records[0].results_json)['mode'] == c.REALTIME
+    assert {c.CLOCK, c.X_POSITION, c.REQUEST, c.ALGORITHM} <= topics
