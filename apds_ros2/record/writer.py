@@ -4,7 +4,7 @@ the disk.
 
 ``put`` only appends (topic, stamp, bytes) to the queue. The recording stops, with ONE logged
 reason, when the queue is full (the writer fell behind: a slow or blocked disk) or a write
-fails (ENOSPC, EIO, ...); every message after that is dropped and counted, and the run goes
+fails (ENOSPC, EIO, ...); every message not yet written is dropped and counted, and the run goes
 on. ``close`` then ends the bag consistently: the messages written so far, indexed, with
 metadata.yaml saying in ``apds.recorder`` why it stopped early; or, when that cannot be done
 (the disk refuses the index, the writer thread is stuck), the bag folder is removed, so that
@@ -81,7 +81,8 @@ class BagWriter:
         self.custom_data: dict[str, str] = {'apds.format': FORMAT, 'apds.graph': '',
                                             'apds.run': '{}'}
         self.stopped: str | None = None      # why the recording stopped early
-        self.dropped = 0                     # messages received after that, not written
+        self._dropped_here = 0               # messages refused by put() once stopped ...
+        self._dropped_there = 0              # ... and queued ones the writer threw away
         self.written = 0
         self.closed = False
         self._abandoned = False
@@ -93,21 +94,26 @@ class BagWriter:
         """A topic to record from now on (its connection is made on the writer thread)."""
         self._queue.append((None, topic, (definition, qos_of(qos))))
 
+    @property
+    def dropped(self) -> int:
+        """Messages received but not written since the recording stopped."""
+        return self._dropped_here + self._dropped_there
+
     def put(self, topic: str, stamp_ns: int, data: bytes) -> None:
         """One message, as received: queued, or dropped and counted once stopped."""
         if self.stopped is not None or self.closed:
-            self.dropped += 1
+            self._dropped_here += 1
             return
         queue = self._queue
         if len(queue) >= self.queue_limit:
-            self.dropped += 1
+            self._dropped_here += 1
             self.stop(f'the writer fell behind: {len(queue)} messages waiting '
                       f'(queue_limit {self.queue_limit}); the disk is too slow or blocked')
             return
         queue.append((topic, stamp_ns, data))
 
     def stop(self, reason: str) -> None:
-        """Stop recording (once): what is written stays, what comes after is dropped."""
+        """Stop recording (once): what is written stays; what is not yet is dropped."""
         if self.stopped is None:
             self.stopped = reason
             self._log('error', f'recording stopped at {self.written} messages: {reason}; '
@@ -127,7 +133,7 @@ class BagWriter:
                 return
             topic, stamp, data = item
             if self.stopped is not None and topic is not None:
-                self.dropped += 1
+                self._dropped_there += 1
                 continue
             try:
                 if topic is None:            # a new connection
@@ -150,7 +156,7 @@ class BagWriter:
                         storage.close_chunk()
             except Exception as exc:         # ENOSPC, EIO, ...: the recording ends here
                 if topic is not None:
-                    self.dropped += 1
+                    self._dropped_there += 1
                 self.stop(f'write failed: {exc}')
 
     # --- the end ---------------------------------------------------------------------------
