@@ -34,6 +34,7 @@ setup(
             f'ros_shim_bridge = {PACKAGE}.bridge.node:main',
             f'apds_bringup = {PACKAGE}.system.bringup:main',
             f'apds_live_view = {PACKAGE}.live.node:main',
+            f'apds_recorder = {PACKAGE}.record.node:main',
         ],
     },
 )

@@ -68,6 +68,7 @@ MANAGER_NODE: Final = 'apds_lifecycle_manager'
 SIM_NODE: Final = 'ecs_sim'
 BRIDGE_NODE: Final = 'ros_shim_bridge'
 LIVE_VIEW_NODE: Final = 'apds_live_view'   # optional: the Foxglove live view (--foxglove)
+RECORDER_NODE: Final = 'apds_recorder'      # writes the run's bag (apds_ros2/record)
 
 # --- Services (relative names resolve under the node) -------------------------------------
 SS_GET_STATE: Final = '~/get_state_snapshot'   # GetSchedulerState

@@ -43,6 +43,7 @@ MAY_IMPORT = {
     'grade': SHARED | {'ecs', 'shim', 'system', 'report', 'tools.bench', 'tools.sim_endpoint'},
     'live': SHARED,     # the live view: its node, the Foxglove outlet, the pure scene
     'replay': SHARED | {'ecs'},   # a bag read back: the record's rounding, the scenarios
+    'record': SHARED | {'report.graph'},   # the bag's graph, captured as the demo captures it
     'system': None,     # the runners compose everything
     'tools': None,      # the commands use everything
 }

@@ -11,6 +11,7 @@ command lines can read it cheaply.
 from __future__ import annotations
 
 import importlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,8 @@ from apds_ros2 import constants as c
 PACKAGE = 'apds_ros2'
 RESPAWN_JOIN_SETTLE_S = 0.5    # a respawned node's join_settle (docs/reliability.md)
 RESPAWN_EXTERNAL = 'external'  # the manager's respawn mode when a supervisor restarts nodes
+PARAMETER_FILES = ('apds.yaml', 'ecs_sim.yaml', 'apds_recorder.yaml',   # in config/
+                   'apds_live_view.yaml')
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,11 @@ MANAGER = NodeSpec(c.MANAGER_NODE, 'lifecycle_manager', 'apds_ros2.manager.node'
 # Bring-up order: the simulator first, so that it is there when the nodes join; the manager
 # last, so that the nodes it manages are there when it starts bringing them up.
 NODES: tuple[NodeSpec, ...] = (SIM, AGV, SS_FCFS, SS_EDF, DS, MANAGER)
+# The recorder (apds_ros2/record): a node of the run only when its options ask for a bag
+# (``record``); not managed, not a lockstep member (it must never hold a step back), and made
+# before the others so that it hears the run from step 0.
+RECORDER = NodeSpec(c.RECORDER_NODE, 'apds_recorder', 'apds_ros2.record.node', 'RecorderNode',
+                    'recorder', False)
 MANAGED: tuple[NodeSpec, ...] = tuple(n for n in NODES if n.managed)
 MANAGED_NAMES: tuple[str, ...] = tuple(n.name for n in MANAGED)
 NAMES: tuple[str, ...] = tuple(n.name for n in NODES)
@@ -63,9 +71,15 @@ LIVE_VIEW = NodeSpec(c.LIVE_VIEW_NODE, 'apds_live_view', 'apds_ros2.live.node', 
 OPTIONAL: tuple[NodeSpec, ...] = (LIVE_VIEW,)
 
 
+def nodes(options: SystemOptions) -> tuple[NodeSpec, ...]:
+    """The nodes of a run with ``options``, in bring-up order: the recorder first when the
+    run is recorded, then ``NODES``."""
+    return ((RECORDER,) if options.record else ()) + NODES
+
+
 def node(name: str) -> NodeSpec:
     """The node called ``name``."""
-    for spec in (*NODES, *OPTIONAL):
+    for spec in (*NODES, RECORDER, *OPTIONAL):
         if spec.name == name:
             return spec
     raise KeyError(f'no node {name!r} in the system; nodes: {NAMES}')
@@ -99,6 +113,7 @@ class SystemOptions:
     foxglove: bool = False             # the live view in Foxglove (realtime runs only)
     foxglove_host: str = ''            # '' = config/apds_live_view.yaml's
     foxglove_port: int = -1            # -1 = config/apds_live_view.yaml's; 0 = any free
+    record: str = ''                   # the bag folder to record the run into; '' = none
 
     def __post_init__(self) -> None:
         if self.mode not in c.MODES:
@@ -116,9 +131,7 @@ class SystemOptions:
 
     def ros_args(self) -> list[str]:
         """``--ros-args`` with the parameter files that exist (every node reads them all)."""
-        files = self.params_files or [str(config_dir() / 'apds.yaml'),
-                                      str(config_dir() / 'ecs_sim.yaml'),
-                                      str(config_dir() / 'apds_live_view.yaml')]
+        files = self.params_files or [str(config_dir() / name) for name in PARAMETER_FILES]
         args = ['--ros-args']
         for f in files:
             if Path(f).is_file():
@@ -151,6 +164,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
             members = values.get('lockstep_participants', LOCKSTEP_MEMBERS)
             values['lockstep_participants'] = [*members, *extra_participants]
         return values
+    if spec is RECORDER:
+        return {'bag': options.record, 'run': run_json(options)}
     if spec is LIVE_VIEW:
         return {**({'host': options.foxglove_host} if options.foxglove_host else {}),
                 **({'port': options.foxglove_port} if options.foxglove_port >= 0 else {})}
@@ -167,3 +182,17 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
     if restart and spec.managed:
         values['join_settle'] = RESPAWN_JOIN_SETTLE_S
     return values
+
+
+def run_json(options: SystemOptions) -> str:
+    """What a report needs to compute the optimum beside a recorded run (the demo's
+    OfflineOptions and the run's mode): the bag's ``apds.run`` (docs/recording.md)."""
+    from apds_ros2.agv.controllers import SPEC
+    from apds_ros2.agv.machine import AgvParams
+    from apds_ros2.delivery.machine import DsParams
+    return json.dumps({
+        'mode': options.mode, 'scenario': options.scenario, 'algorithm': options.algorithm,
+        'controller': options.agv_overrides.get('controller', SPEC),
+        'turn_clock': options.agv_overrides.get('turn_clock', AgvParams.turn_clock),
+        'direction_rule': options.ds_overrides.get('direction_rule', DsParams.direction_rule),
+        'real_time_factor': float(options.real_time_factor)}, sort_keys=True)

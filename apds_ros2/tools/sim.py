@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.record.target import add_record
 from apds_ros2.tools.options import (
     CommandLineError,
     add_algorithm,
@@ -63,6 +64,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
                    help='stop by itself after this many wall seconds (default: run until '
                         'Ctrl-C)')
     add_foxglove(p)
+    add_record(p, "the simulator's run (every topic of the graph, the APDS's too)")
     return p
 
 
@@ -89,7 +91,11 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     rclpy.init(args=simulator_args(prog), context=context)
     nodes: list[Any] = []
     executor = None
+    recorder = None
     try:
+        if args.record:     # first: it hears the run from its start
+            recorder = _recorder(args, context)
+            nodes.append(recorder)
         try:
             nodes.append(EcsSimNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in sim_params.items()]))
@@ -97,17 +103,22 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
         except OSError as exc:
             raise CommandLineError(f'--port: cannot serve on {args.host}:{args.port}: '
                           f'{exc.strerror or exc} (another simulator running?)') from exc
-        if args.foxglove:
-            nodes.append(_live_view(context, args))
-        sim, shim = nodes[:2]
+        sim, shim = nodes[-2:]
+        live = _live_view(context, args) if args.foxglove else None
+        if live is not None:
+            nodes.append(live)
         executor = make_executor(args.executor, context)
         for node in nodes:
             executor.add_node(node)
-        _announce(args, shim, sim, nodes[2].url if args.foxglove else '')
+        _announce(args, shim, sim, live.url if live is not None else '')
         _spin(executor, shim, args.duration)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if recorder is not None and executor is not None:
+            from apds_ros2.system.bringup import close_recording
+            sims = [n for n in nodes if isinstance(n, EcsSimNode)]
+            close_recording(recorder, executor, sims[0] if sims else None)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         for node in reversed(nodes):
@@ -116,6 +127,18 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
             rclpy.shutdown(context=context)
     print('stopped.', flush=True)
     return 0
+
+
+def _recorder(args: argparse.Namespace, context: Any) -> Any:
+    """The recorder of ``--record``, with the description's parameters for this run."""
+    from rclpy.parameter import Parameter
+
+    from apds_ros2.system import description as d
+    options = d.SystemOptions(mode=c.REALTIME, scenario=args.scenario,
+                              algorithm=args.algorithm, real_time_factor=float(args.rtf),
+                              record=args.record)
+    return d.RECORDER.node_class()(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in d.parameters(d.RECORDER, options).items()])
 
 
 def _live_view(context: Any, args: argparse.Namespace) -> Any:
