@@ -208,11 +208,12 @@ def demo(argv: Sequence[str]) -> int:
         if worker is not None:
             worker.shutdown(wait=False, cancel_futures=True)
         raise
-    if capture.graph is None:
+    graph = _recorded_graph(bags.get(algorithms[0])) or capture.graph
+    if graph is None:
         _say('graph: not captured (the lifecycle manager never reported the APDS active); '
              'no diagram')
-    elif not capture.complete:
-        _say(f'graph: captured without {", ".join(missing(capture.graph))}')
+    elif missing(graph):
+        _say(f'graph: captured without {", ".join(missing(graph))}')
     from functools import partial
 
     from apds_ros2.analysis.comparison import optimal_comparison
@@ -222,7 +223,7 @@ def demo(argv: Sequence[str]) -> int:
     offline = offline_options(args.scenario, args.controller, args.turn_clock,
                               args.direction_rule)
     try:
-        written = write_report(out, by_alg, plots=not args.no_plots, graph=capture.graph,
+        written = write_report(out, by_alg, plots=not args.no_plots, graph=graph,
                                optimal=partial(optimal_comparison, by_alg, optimum, offline),
                                helper=worker)
     finally:
@@ -232,6 +233,19 @@ def demo(argv: Sequence[str]) -> int:
     for bag in bags.values():
         _say(f'  {bag}/' if bag.is_dir() else f'  {bag}/: not recorded (see the log above)')
     return 0 if all(r['complete'] for r in by_alg.values()) else 1
+
+
+def _recorded_graph(bag: Path | None) -> dict | None:
+    """The graph the recorder captured into the first run's bag (its apds.graph), so that the
+    demo's graph.json and a report rebuilt from its bags are one capture; None without one."""
+    if bag is None or not (bag / 'metadata.yaml').is_file():
+        return None
+    from apds_ros2.replay.bag import BagError, open_bag
+    try:
+        text = open_bag(bag).custom.get('apds.graph', '')
+        return json.loads(text) if text else None
+    except (BagError, ValueError):
+        return None
 
 
 def _run_in_domain(options: RunOptions, domain: int) -> tuple[dict, float, list[str]]:

@@ -47,7 +47,8 @@ def demo(tmp_path_factory):
     out = tmp / 'report'
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        status = cli.demo(['--scenario', str(scenario), '--out', str(out), '--mode', 'lockstep'])
+        status = cli.demo(['--scenario', str(scenario), '--out', str(out), '--mode', 'lockstep',
+                           '--no-record'])   # the bags: test/replay/test_demo_bags.py
     return out, status, printed.getvalue()
 
 
