@@ -57,7 +57,7 @@ FAULTY = {
     'never_connects': ('never_connects.py', ['--cases', '1']),
     'reaches_host': ('reaches_host.py', ['--cases', '1']),
     'writes_outside': ('writes_outside.py', ['--cases', '1']),
-    'older_style': ('apds_course_old.py', ['--cases', '2']),
+    'older_style': ('apds_course_old.py', ['--cases', '2', '--record']),   # and its bag
     'interrupted': ('hangs.py', ['--cases', '1,2']),     # Ctrl-C'd after INTERRUPT_AFTER_S
 }
 INTERRUPT_AFTER_S = 12.0
@@ -262,3 +262,24 @@ def test_no_program_escapes_its_sandbox(grades: dict) -> None:
     assert uid_processes() == []
     left = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
     assert 'apds-grade-' not in left, left
+
+
+def test_a_graded_run_recorded_becomes_a_report(grades: dict, tmp_path: Path) -> None:
+    """--record: the case's run as a bag beside its verdict, and ./apds report makes the
+    demo's report of it from the bag alone (how a student's run becomes a report)."""
+    g = grades['older_style']
+    bag = g['out'] / 'case2' / 'bag'
+    assert (bag / 'metadata.yaml').is_file(), g['stdout']
+    case = next(r for r in g['grade']['cases'] if r['case'] == 2)
+    assert 'bag/' in case['files']
+    out = tmp_path / 'report'
+    proc = subprocess.run([sys.executable, '-m', 'apds_ros2.tools.cli', 'report', str(bag),
+                           '--no-plots', '--out', str(out)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / 'results.json').read_text())
+    (summary,) = [v for k, v in report.items() if k != 'optimal']
+    results = json.loads((g['out'] / 'case2' / 'results.json').read_text())
+    assert summary['max_lateness'] == results['max_lateness'] is not None
+    assert ([(p['id'], p['dropped_off']) for p in summary['packages']]
+            == [(p['id'], p['dropped_off']) for p in results['packages']])
