@@ -6,22 +6,55 @@ the figures depend on the machine; that the benchmark measured something is what
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from apds_ros2.tools.bench import BENCHES, ROOT
+from apds_ros2.tools.bench import BENCHES, ROOT, lock_free_domain
 
 pytestmark = pytest.mark.system
 
 
+SIDE_BY_SIDE = 2      # quick runs at once, each in a DDS domain of its own (two cores)
+
+
+@pytest.fixture(scope='module')
+def quick_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Any]]:
+    """Every benchmark's --quick run, SIDE_BY_SIDE at a time (no timing is asserted, so they
+    may share the machine), each with a ROS_DOMAIN_ID claimed for it: name -> (its output
+    folder, the finished process)."""
+    base = tmp_path_factory.mktemp('quick')
+    runs: dict[str, tuple[Path, Any]] = {}
+
+    def one(name: str) -> None:
+        domain, lock = lock_free_domain(exclude={int(os.environ.get('ROS_DOMAIN_ID', '0'))})
+        try:
+            out = base / name
+            env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'APDS_DOMAIN_ID': str(domain)}
+            proc = subprocess.run([sys.executable, str(Path('bench') / BENCHES[name][0]),
+                                   '--quick', '--out', str(out)], cwd=ROOT, env=env,
+                                  capture_output=True, text=True, timeout=300)
+            runs[name] = (out, proc)
+        finally:
+            lock.close()
+    # The ones paced by the wall clock (realtime runs, timed HTTP load) first, each beside
+    # one that wants a core.
+    paced = [n for n in ('latency', 'live', 'realtime', 'shim') if n in BENCHES]
+    busy = [n for n in BENCHES if n not in paced]
+    order = [n for pair in zip(paced, busy, strict=False) for n in pair] + busy[len(paced):]
+    with ThreadPoolExecutor(SIDE_BY_SIDE) as pool:
+        list(pool.map(one, order))
+    return runs
+
+
 @pytest.mark.parametrize('name', list(BENCHES))
-def test_quick_run_records_figures(name: str, tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, str(Path('bench') / BENCHES[name][0]), '--quick',
-                           '--out', str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=240)
+def test_quick_run_records_figures(name: str, quick_runs: dict) -> None:
+    tmp_path, proc = quick_runs[name]
     assert proc.returncode == 0, f'{name}: exit {proc.returncode}\n{proc.stderr[-3000:]}'
     result = json.loads((tmp_path / f'{name}.json').read_text())
     assert result['name'] == name
