@@ -7,7 +7,8 @@ step back. It finds the topics with a publisher every ``discovery_period`` wall 
 to each with raw=True (the CDR bytes as published) and the topic's QoS (apds_ros2/qos.py:
 transient_local where latched, so /request and /ecs/results arrive however late), and hands
 each message to the bag writer's queue stamped with the simulation time of the latest /clock
-(0 before the first). The writer (writer.py) owns the disk on a thread of its own.
+(0 before the first). The writer (writer.py) hands them in batches to a process of its own
+(child.py), which owns the disk; the timer flushes what waits.
 
 Once the lifecycle manager says the APDS is active (its ~/is_active), the graph is captured
 (apds_ros2.report.graph) into the bag's custom_data, as the demo captures graph.json.
@@ -90,6 +91,7 @@ class RecorderNode(Node):
     def _tick(self) -> None:
         if self.writer.closed:
             return
+        self.writer.flush()
         self._discover()
         self._look_at_graph()
 

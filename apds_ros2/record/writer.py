@@ -1,30 +1,42 @@
-"""The bag writer: a background thread owning a rosbags rosbag2 Writer (MCAP storage), fed
-through a bounded queue, so that whoever records (the subscription callbacks) never waits on
-the disk.
+"""The bag writer, the caller's side: the writing itself runs in a process of its own
+(child.py, owning the rosbags Writer and the disk), so that it uses the machine's other core
+and never takes the interpreter lock from the control loop.
 
-``put`` only appends (topic, stamp, bytes) to the queue. The recording stops, with ONE logged
-reason, when the queue is full (the writer fell behind: a slow or blocked disk) or a write
-fails (ENOSPC, EIO, ...); every message not yet written is dropped and counted, and the run goes
-on. ``close`` then ends the bag consistently: the messages written so far, indexed, with
-metadata.yaml saying in ``apds.recorder`` why it stopped early; or, when that cannot be done
-(the disk refuses the index, the writer thread is stuck), the bag folder is removed, so that
-no half-written bag claims to be whole (docs/recording.md).
+``put`` only appends (topic index, stamp, bytes) to a list in the caller's thread (the
+executor's: one thread, no lock). Every ``BATCH`` messages, and at each ``flush`` (the
+recorder's timer), the list goes out as ONE packed buffer (child.pack_batch: no per-message
+pickling) to a small sender thread, whose send_bytes on the pipe releases the interpreter lock
+while it writes, so that a full pipe never blocks the caller. The child is started at
+BagWriter(), so that its start-up overlaps the bring-up; it is a fresh interpreter
+(``python -m``, no fork: it inherits no ROS state) in a session of its own, and it exits when
+its pipe ends, so it never outlives the caller.
+
+The recording stops, with ONE logged reason, when more than ``queue_limit`` messages wait in
+this process (the child fell behind: a slow or blocked disk), a write fails (ENOSPC, EIO, ...,
+reported by the child) or the child died; every message not yet written is dropped and counted,
+and the run goes on. ``close`` then ends the bag consistently: the messages written so far,
+indexed, with metadata.yaml saying in ``apds.recorder`` why it stopped early; or, when that
+cannot be done (the disk refuses the index, the child is stuck or dead), the bag folder is
+removed, so that no half-written bag claims to be whole (docs/recording.md).
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
+import os
+import pickle
+import queue
 import shutil
+import subprocess
+import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
 from rosbags.interfaces import (
-    Connection,
     Qos,
     QosDurability,
     QosHistory,
@@ -32,21 +44,17 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
 
+from apds_ros2.record.child import CLOSE, TOPIC, pack_batch
 from apds_ros2.record.definitions import Definition
 from apds_ros2.record.target import bag_problem
 
 FORMAT = '1'                      # custom_data apds.format
-ROS_DISTRO = 'jazzy'              # metadata.yaml ros_distro, as ros2 bag on Jazzy writes it
-ROSBAGS_DISTRO = 'rosbags'        # ... where rosbags writes its own name
-IDLE_WAIT_S = 0.02                # the writer thread's nap when the queue is empty
-CLOSE_WAIT_S = 10.0               # wall s close() waits for the writer to finish at most
-# MCAP chunk size: rosbags buffers 1 MiB before it writes a chunk; a chunk is written from
-# 256 KiB on, so that a crash loses less and a full disk shows during the run (rosbag2's
-# MCAP default is 768 KiB).
-CHUNK_BYTES = 256 * 1024
-_STOP = object()                  # the queue's last item
+BATCH = 1024                      # messages per buffer sent to the child (besides flushes)
+CLOSE_WAIT_S = 10.0               # wall s close() waits for the child to finish at most
+# The child's command line (a test replaces it to make the disk block).
+CHILD = [sys.executable, '-m', 'apds_ros2.record.child']
+_END = None                       # the sender's last item
 
 
 def qos_of(profile: Any) -> Qos:
@@ -64,7 +72,7 @@ def qos_of(profile: Any) -> Qos:
 
 class BagWriter:
     """One bag being written; see the module docstring. ``log(level, text)`` says why the
-    recording stopped or was lost (called from the writer thread or the caller's)."""
+    recording stopped or was lost (called from the caller's thread or the writer's threads)."""
 
     def __init__(self, path: str | Path, *, queue_limit: int,
                  log: Callable[[str, str], None]) -> None:
@@ -73,137 +81,186 @@ class BagWriter:
             raise ValueError(f'bag: {problem}')
         self.path = Path(path)
         self.queue_limit = queue_limit
+        self._batch = max(1, min(BATCH, queue_limit // 4))   # a batch never fills the limit
         self._log = log
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
-        self._queue: deque[Any] = deque()
-        self._connections: dict[str, Connection] = {}
         self.custom_data: dict[str, str] = {'apds.format': FORMAT, 'apds.graph': '',
                                             'apds.run': '{}'}
         self.stopped: str | None = None      # why the recording stopped early
-        self._dropped_here = 0               # messages refused by put() once stopped ...
-        self._dropped_there = 0              # ... and queued ones the writer threw away
-        self.written = 0
+        self.written = 0                     # as the child last said
         self.closed = False
-        self._abandoned = False
-        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
-        self._thread.start()
+        self._items: list[tuple[int, int, bytes]] = []
+        self._index: dict[str, int] = {}
+        # Counted per thread, never a shared +=: refused by put() once stopped, thrown away
+        # by the sender once stopped, thrown away by the child after its write failed.
+        self._dropped_here = self._dropped_sender = self._dropped_child = 0
+        self._handed = 0                     # messages given to the sender (caller's thread)
+        self._sent = 0                       # ... and sent by it (sender's thread)
+        self._stop_lock = threading.Lock()
+        self._closed_report: tuple | None = None
+        self._finished = threading.Event()   # the child's last word (or its end) is in
+        self._outbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        data_r, data_w = os.pipe()
+        report_r, report_w = os.pipe()
+        try:
+            self._child = subprocess.Popen(
+                [*CHILD, str(data_r), str(report_w), str(self.path)], pass_fds=(data_r, report_w),
+                stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(data_r)
+            os.close(report_w)
+        self._data = Connection(data_w, readable=False)
+        self._report = Connection(report_r, writable=False)
+        self._sender = threading.Thread(target=self._send, name='bag-sender', daemon=True)
+        self._reader = threading.Thread(target=self._read, name='bag-reports', daemon=True)
+        self._sender.start()
+        self._reader.start()
 
     # --- the caller's side (never blocks) --------------------------------------------------
     def add_topic(self, topic: str, definition: Definition, qos: Any) -> None:
-        """A topic to record from now on (its connection is made on the writer thread)."""
-        self._queue.append((None, topic, (definition, qos_of(qos))))
+        """A topic to record from now on (the child makes its connection)."""
+        index = self._index[topic] = len(self._index)
+        self._flush()                        # its messages come after its connection
+        self._outbox.put((TOPIC + pickle.dumps((index, topic, definition.msgtype,
+                                                definition.msgdef, definition.rihs01,
+                                                qos_of(qos))), 0))
 
     @property
     def dropped(self) -> int:
         """Messages received but not written since the recording stopped."""
-        return self._dropped_here + self._dropped_there
+        return self._dropped_here + self._dropped_sender + self._dropped_child
 
     def put(self, topic: str, stamp_ns: int, data: bytes) -> None:
         """One message, as received: queued, or dropped and counted once stopped."""
         if self.stopped is not None or self.closed:
             self._dropped_here += 1
             return
-        queue = self._queue
-        if len(queue) >= self.queue_limit:
-            self._dropped_here += 1
-            self.stop(f'the writer fell behind: {len(queue)} messages waiting '
+        items = self._items
+        items.append((self._index[topic], stamp_ns, data))
+        if len(items) >= self._batch:
+            self._flush()
+
+    def flush(self) -> None:
+        """Send what waits in the list now (the recorder's timer: a quiet topic's messages
+        are not held back)."""
+        if self.stopped is None and not self.closed:
+            self._flush()
+
+    def _flush(self) -> None:
+        items = self._items
+        if not items:
+            return
+        self._items = []
+        waiting = self._handed - self._sent + len(items)
+        if waiting > self.queue_limit:
+            self._dropped_here += len(items)
+            self.stop(f'the writer fell behind: {waiting} messages waiting '
                       f'(queue_limit {self.queue_limit}); the disk is too slow or blocked')
             return
-        queue.append((topic, stamp_ns, data))
+        self._handed += len(items)
+        self._outbox.put((pack_batch(items), len(items)))
 
-    def stop(self, reason: str) -> None:
+    def stop(self, reason: str, written: int | None = None) -> None:
         """Stop recording (once): what is written stays; what is not yet is dropped."""
-        if self.stopped is None:
+        with self._stop_lock:
+            if self.stopped is not None:
+                return
             self.stopped = reason
-            self._log('error', f'recording stopped at {self.written} messages: {reason}; '
-                               'the run goes on')
+        where = (f'at {written} messages written' if written is not None
+                 else f'after {self._sent} messages sent to the writer')
+        self._log('error', f'recording stopped {where}: {reason}; the run goes on')
 
-    # --- the writer thread ----------------------------------------------------------------
-    def _run(self) -> None:
-        queue, writer = self._queue, self._writer
-        connections = self._connections
+    # --- the writer's threads ----------------------------------------------------------------
+    def _send(self) -> None:
+        """The outbox into the pipe, in order; once stopped, messages are thrown away."""
+        while True:
+            item = self._outbox.get()
+            if item is _END:
+                return
+            buf, n = item
+            if n and self.stopped is not None:
+                self._dropped_sender += n
+                self._sent += n
+                continue
+            try:
+                self._data.send_bytes(buf)
+            except OSError:                  # the child is gone: _read says why
+                self._dropped_sender += n
+                self._sent += n
+                return
+            self._sent += n
+
+    def _read(self) -> None:
+        """The child's reports: a failed write stops the recording; the last one ends it."""
         while True:
             try:
-                item = queue.popleft()
-            except IndexError:
-                time.sleep(IDLE_WAIT_S)
-                continue
-            if item is _STOP or self._abandoned:
+                report = pickle.loads(self._report.recv_bytes())
+            except (EOFError, OSError):
+                if self._closed_report is None and not self.closed:
+                    code = self._child.wait()
+                    self.stop(f'the writer process died (exit code {code})')
+                self._finished.set()
                 return
-            topic, stamp, data = item
-            if self.stopped is not None and topic is not None:
-                self._dropped_there += 1
-                continue
-            try:
-                if topic is None:            # a new connection
-                    definition, qos = data
-                    connections[stamp] = writer.add_connection(
-                        stamp, definition.msgtype, msgdef=definition.msgdef,
-                        rihs01=definition.rihs01, offered_qos_profiles=[qos])
-                else:
-                    # Writer.write's bookkeeping without its check that the connection is
-                    # one of its own (a scan of them all, field by field, per message); the
-                    # storage writes the record.
-                    connection = connections[topic]
-                    storage = writer.storage
-                    storage.write(connection, stamp, data)
-                    writer.counts[connection.id] += 1
-                    writer.min_timestamp = min(stamp, writer.min_timestamp)
-                    writer.max_timestamp = max(stamp, writer.max_timestamp)
-                    self.written += 1
-                    if storage.chunk.bio.tell() >= CHUNK_BYTES:
-                        storage.close_chunk()
-            except Exception as exc:         # ENOSPC, EIO, ...: the recording ends here
-                if topic is not None:
-                    self._dropped_there += 1
-                self.stop(f'write failed: {exc}')
+            if report[0] == 'error':
+                _, reason, self.written = report
+                self.stop(reason, self.written)
+            else:
+                self._closed_report = report
+                self._finished.set()
+                return
 
     # --- the end ---------------------------------------------------------------------------
     def close(self, wait_s: float | None = None) -> bool:
         """Finish the bag: True when it is whole (up to where it stopped), False when it had
-        to be removed. Waits ``wait_s`` (default ``CLOSE_WAIT_S``) wall s for the writer
-        thread at most."""
+        to be removed. Waits ``wait_s`` (default ``CLOSE_WAIT_S``) wall s for the child at
+        most."""
         wait_s = CLOSE_WAIT_S if wait_s is None else wait_s
         if self.closed:
             return self.path.is_dir()
+        if self.stopped is None:
+            self._flush()
+        else:
+            self._dropped_here += len(self._items)
+        self._items = []
         self.closed = True
-        self._queue.append(_STOP)
-        self._thread.join(wait_s)
-        if self._thread.is_alive():
-            self._abandoned = True
-            return self._remove(f'the writer did not finish within {wait_s:g} s '
-                                f'({len(self._queue)} messages still queued)')
-        self.custom_data['apds.recorder'] = json.dumps(
-            {'dropped': self.dropped, 'stopped': self.stopped}, sort_keys=True)
-        try:
-            for key, value in self.custom_data.items():
-                self._writer.set_custom_data(key, value)
-            self._writer.close()
-            _set_ros_distro(self.path / 'metadata.yaml')
-        except Exception as exc:
-            self.stop(f'closing the bag failed: {exc}')
-            with contextlib.suppress(Exception):   # the bag is removed either way
-                self._writer.abort()
-            return self._remove(f'the bag could not be closed: {exc}')
+        self._outbox.put(_END)               # after every batch before it
+        deadline = time.monotonic() + wait_s
+        self._sender.join(wait_s)
+        if not self._sender.is_alive():
+            # Every batch is out: what this process dropped is final; the close carries it.
+            self._last_word()
+        finished = self._finished.wait(max(0.0, deadline - time.monotonic()))
+        report = self._closed_report
+        if not finished or report is None:
+            waiting = self._handed - self._sent
+            self._end()
+            return self._remove('the writer did not finish within '
+                                f'{wait_s:g} s ({waiting} messages not yet sent to it)'
+                                if not finished else 'the writer process died')
+        self._end()
+        _, problem, self.written, self._dropped_child = report
+        if problem:
+            self.stop(problem)
+            return self._remove(problem)
         return True
+
+    def _last_word(self) -> None:
+        custom = dict(self.custom_data)
+        with contextlib.suppress(OSError):   # the child is gone: _read says so
+            self._data.send_bytes(CLOSE + pickle.dumps(
+                (custom, self._dropped_here + self._dropped_sender, self.stopped)))
+
+    def _end(self) -> None:
+        """The child gone (killed if it is still there), its threads ended, the pipes closed."""
+        if self._child.poll() is None and not self._finished.is_set():
+            self._child.kill()
+        self._child.wait()
+        self._sender.join(1.0)               # a send into the dead child fails at once
+        self._reader.join(1.0)
+        for conn in (self._data, self._report):
+            conn.close()
 
     def _remove(self, reason: str) -> bool:
         shutil.rmtree(self.path, ignore_errors=True)
         self._log('error', f'bag {self.path} removed: {reason}'
                   + (f' (recording had stopped: {self.stopped})' if self.stopped else ''))
         return False
-
-
-def _set_ros_distro(metadata: Path) -> None:
-    """metadata.yaml's ros_distro as a Jazzy recorder writes it (rosbags writes its own name
-    there, the file's last top-level key of rosbag2_bagfile_information), replaced
-    atomically."""
-    text = metadata.read_text()
-    ours = f'\n  ros_distro: {ROSBAGS_DISTRO}\n'
-    if ours not in text:
-        raise ValueError(f'{metadata}: no ros_distro line to set')
-    head, _, tail = text.rpartition(ours)
-    tmp = metadata.with_suffix('.yaml.tmp')
-    tmp.write_text(f'{head}\n  ros_distro: {ROS_DISTRO}\n{tail}')
-    tmp.replace(metadata)

@@ -6,6 +6,7 @@ run of the `single` scenario with --record, one without, shared by the module.""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 import subprocess
@@ -258,34 +259,87 @@ def test_a_full_disk_loses_the_recording_not_the_run(runs, small_disk, tmp_path,
     assert not list(small_disk.glob('**/*.tmp'))
 
 
-def test_a_blocked_disk_loses_the_recording_not_the_pace(runs, tmp_path, capfd, monkeypatch):
-    """Every write blocks (a disk that never answers): the queue fills, the recording stops
-    with its reason, the run keeps its pace and results, the bag is removed at the end."""
-    import threading
+# The writer's process with every write blocked (a disk that never answers).
+_BLOCKED_CHILD = """
+import sys, threading
+from rosbags.rosbag2.storage_mcap import McapWriter
+def blocked(self, connection, timestamp, data):
+    threading.Event().wait(60)
+    raise OSError(5, 'Input/output error')
+McapWriter.write = blocked
+from apds_ros2.record.child import main
+sys.exit(main(sys.argv[1:]))
+"""
 
-    from rosbags.rosbag2.storage_mcap import McapWriter
+
+def test_a_blocked_disk_loses_the_recording_not_the_pace(runs, tmp_path, capfd, monkeypatch):
+    """Every write in the writer's process blocks: what waits in the recorder's process
+    fills, the recording stops with its reason, the run keeps its pace and results, the
+    stuck writer is killed and the bag removed at the end."""
+    import sys
 
     from apds_ros2.record import writer as bag_writer
-    release = threading.Event()
-
-    def blocked(self, connection, timestamp, data):
-        release.wait(30)
-        raise OSError(5, 'Input/output error')
-    monkeypatch.setattr(McapWriter, 'write', blocked)
+    monkeypatch.setattr(bag_writer, 'CHILD', [sys.executable, '-c', _BLOCKED_CHILD])
     monkeypatch.setattr(bag_writer, 'CLOSE_WAIT_S', 0.5)
     params = tmp_path / 'recorder.yaml'
-    params.write_text('apds_recorder:\n  ros__parameters:\n    queue_limit: 200\n')
+    params.write_text('apds_recorder:\n  ros__parameters:\n    queue_limit: 2000\n')
     bag = tmp_path / 'bag'
-    try:
-        results, wall = _run(tmp_path, 'blocked', bag, [str(params)])
-    finally:
-        release.set()
+    children = set(_children())
+    results, wall = _run(tmp_path, 'blocked', bag, [str(params)])
     log = capfd.readouterr().err
     assert results.read_bytes() == runs['plain'].read_bytes()
-    assert 'recording stopped' in log and 'the writer fell behind' in log
+    assert log.count('recording stopped') == 1 and 'the writer fell behind' in log
     assert f'bag {bag} removed' in log and not bag.exists()
+    assert set(_children()) <= children       # the stuck writer is gone
     # at its usual pace: the plain run's wall time, plus the waits for the writer at the end
     assert wall < 2.0 * runs['wall'] + bag_writer.CLOSE_WAIT_S + 3.0
+
+
+def _children() -> list[int]:
+    """This process's child processes."""
+    import os
+    pid = os.getpid()
+    return [int(p.name) for p in Path('/proc').iterdir() if p.name.isdigit()
+            and _parent_of(p) == pid]
+
+
+def _parent_of(proc: Path) -> int:
+    try:
+        return int((proc / 'stat').read_text().rpartition(')')[2].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1
+
+
+def test_the_writer_dies_with_its_caller(tmp_path):
+    """The caller killed outright: its writer process ends too (no orphan), and what is
+    left claims to be no whole bag (no metadata.yaml)."""
+    import os
+    import signal
+    import sys
+    code = ('import sys, time\n'
+            'from apds_ros2.record.writer import BagWriter\n'
+            'w = BagWriter(sys.argv[1], queue_limit=100, log=print)\n'
+            'print(w._child.pid, flush=True)\n'
+            'time.sleep(60)\n')
+    bag = tmp_path / 'bag'
+    caller = subprocess.Popen([sys.executable, '-c', code, str(bag)], stdout=subprocess.PIPE,
+                              text=True)
+    child = int(caller.stdout.readline())
+    caller.send_signal(signal.SIGKILL)
+    caller.wait()
+    deadline = time.monotonic() + 10
+    while Path(f'/proc/{child}').exists() and time.monotonic() < deadline:
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(child, os.WNOHANG)
+        time.sleep(0.05)
+    assert not Path(f'/proc/{child}').exists() or _zombie(child)
+    assert not (bag / 'metadata.yaml').exists()
+
+
+def _zombie(pid: int) -> bool:
+    with contextlib.suppress(OSError):
+        return Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()[0] == 'Z'
+    return True
 
 
 @pytest.mark.parametrize('case', ['exists', 'parent is a file', 'empty'])
