@@ -5,8 +5,7 @@ its sandbox against a fresh simulator per case at 2x real time.
 
 The grades run as subprocesses in waves (the cases of a grade side by side, the grades of a
 wave side by side): the flood alone; the faulty programs, each on the cases that show its
-fault, beside the correct program on all five; then, once the faulty ones are done, the
-project's APDS on all five.
+fault, beside the correct program on all five; then the project's APDS on all five, alone.
 Waves, not one: each case costs about half a core (a course program polls ~500 requests/s),
 and these programs pace themselves on the wall clock.
 """
@@ -138,13 +137,10 @@ def grades(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict]
                                          FAULTY['reaches_host'][1])}
     try:
         done = finish(start_wave(FLOOD, tmp))
-        wave = start_wave({**faulty, **CORRECT}, tmp)
-        done.update(finish({k: v for k, v in wave.items() if k not in CORRECT}))
-        # The APDS once the faulty programs are done: beside the correct program's last
-        # cases only (4 and 5, Table 1), not beside a dozen.
-        apds = start_wave(APDS, tmp)
-        done.update(finish({k: v for k, v in wave.items() if k in CORRECT}))
-        done.update(finish(apds))
+        done.update(finish(start_wave({**faulty, **CORRECT}, tmp)))
+        # The APDS alone: even beside the correct program's last two cases (Table 1) its
+        # bridge's HTTP loop lagged enough, twice, to lose the road in case 1.
+        done.update(finish(start_wave(APDS, tmp)))
         try:
             listener.accept()
             done['host_listener_reached'] = {'reached': True}

@@ -57,7 +57,8 @@ def test_command_lines(scenario: str) -> None:
     assert 'lockstep:=' not in sim
     for node in (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.MANAGER_NODE):
         args = cmds[node]
-        assert args[args.index('--ros-args'):].count('--params-file') == 2
+        # every parameter file of config/ (each node takes its own section of each)
+        assert args[args.index('--ros-args'):].count('--params-file') == len(d.PARAMETER_FILES)
         assert '-p' in args and 'lockstep:=true' in args
     assert 'controller:=tracker' in cmds[c.AGV_NODE]
     # The simulator owns the algorithm; the manager hears it on /algorithm. Its nodes are the
