@@ -40,16 +40,17 @@ PROGRAMS = Path(__file__).resolve().parent / 'programs'
 # name -> (program or None for APDS, arguments): the faulty wave, then the full one.
 # The flood first and alone: a flooder starved of CPU by a dozen other cases cannot flood.
 FLOOD = {'floods': ('floods.py', ['--cases', '1'])}
-# Wall --timeouts only where the reason is the same whenever it comes (never_moves: 0 ft
-# covered) or, for no_stop and wrong_house, long past what the reason needs (their first
-# delivery attempt, ~40 s of simulated time) and a lap (~90 s) even at half the simulator's
-# rate: every other verdict is the judge's, on simulated time or the program's own doing,
-# so a loaded machine that runs the simulators late judges the same (a 50 s --timeout once
-# cut no_stop's lap short at 1,364 of 1,514 ft).
+# Wall --timeouts only where the reason is the same whenever it comes: never_moves (0 ft
+# covered), and the first delivery attempt of no_stop and wrong_house (~40 s of simulated time,
+# in every run so far by 50 s of wall time). no_stop's lap (case 1) is judged on simulated time
+# alone: a 50 s --timeout once cut it short at 1,364 of 1,514 ft on a loaded machine. Those
+# that poll for long load the wave (a program of this wave lost the road when no_stop and
+# wrong_house polled for 120 s instead of 50), hence short timeouts where they do not matter.
 FAULTY = {
     'never_moves': ('never_moves.py', ['--cases', '1,2', '--timeout', '40']),
-    'no_stop': ('no_stop.py', ['--cases', '1,2', '--timeout', '120']),
-    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '120']),
+    'no_stop': ('no_stop.py', ['--cases', '1']),
+    'no_stop_delivering': ('no_stop.py', ['--cases', '2', '--timeout', '50']),
+    'wrong_house': ('wrong_house.py', ['--cases', '2', '--timeout', '50']),
     'ignores_algorithm': ('ignores_algorithm.py', ['--cases', '5']),
     'crash_at_start': ('crash_at_start.py', ['--cases', '1,2']),
     'hangs': ('hangs.py', ['--cases', '1']),
@@ -206,7 +207,8 @@ def test_the_projects_apds_through_the_bridge_passes_all_five(grades: dict) -> N
     ('never_moves', {1: 'the AGV covered 0 of 1,514 ft of a lap (it never moved)',
                      2: 'package 1 was never picked up: no /pickup was posted for it (the AGV '
                         'never moved)'}),
-    ('no_stop', {1: None, 2: 'refused: the AGV has stood still at house 1 for 0.'}),
+    ('no_stop', {1: None}),
+    ('no_stop_delivering', {2: 'refused: the AGV has stood still at house 1 for 0.'}),
     ('wrong_house', {2: 'ft from house 1 at (575, 265); the limit is 45 ft'}),
     ('ignores_algorithm', {5: 'under EDF, but EDF picks package 3 first (deadline 250 s'}),
     ('crash_at_start', {1: 'the program ended at', 2: 'the program ended at'}),
