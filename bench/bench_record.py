@@ -15,7 +15,6 @@ Table 1 (FCFS) with and without --record, interleaved, each a fresh ./apds run p
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from apds_ros2.ecs.scenario import SCENARIO_DIR
+from apds_ros2.system.processes import log_times
 from apds_ros2.tools.bench import (
     ROOT,
     bench_args,
@@ -43,7 +43,6 @@ from apds_ros2.tools.bench import (
 COMMAND = './apds bench record'
 QUICK_SCENARIO = str((SCENARIO_DIR / 'single.yaml').relative_to(ROOT))
 TARGET_SLOWDOWN = 10.0        # % (issue 15)
-_STAMP = re.compile(r'\[(\d+\.\d+)\] \[ecs_sim\]: (lockstep: starting|run complete)')
 
 
 def one_run(scenario: str, bag: Path | None) -> dict:
@@ -58,11 +57,13 @@ def one_run(scenario: str, bag: Path | None) -> dict:
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             raise RuntimeError(f'./apds run exited {proc.returncode}: {proc.stderr[-1500:]}')
-        marks = {m.group(2): float(m.group(1)) for m in _STAMP.finditer(proc.stderr)}
-        if len(marks) != 2:
+        log = Path(tmp) / 'run.log'
+        log.write_text(proc.stderr)
+        marks = log_times(log)
+        if set(marks) != {'start', 'complete'}:
             raise RuntimeError('the simulator\'s start and end lines are not in the log')
         sim_time = yaml.safe_load(results.read_text())['time']
-    run = {'wall': wall, 'stepping_s': marks['run complete'] - marks['lockstep: starting'],
+    run = {'wall': wall, 'stepping_s': marks['complete'] - marks['start'],
            'sim_time': sim_time}
     run['speed'] = sim_time / run['stepping_s']
     if bag is not None:
