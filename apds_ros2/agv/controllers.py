@@ -17,6 +17,7 @@ from apds_ros2.agv import tracker
 SPEC = 'spec'          # the spec's Fig. 2 machine (agv/machine.py)
 TRACKER = 'tracker'    # the PD tracking controller (agv/tracker.py)
 NAMES = (SPEC, TRACKER)
+STAND = m.AgvOutputs()   # the velocities of a held AGV: none
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,12 @@ class Controller:
     react: Callable[[Any, m.AgvInputs, Any], tuple[Any, m.AgvOutputs]]
     initial_state: Callable[[], Any]
     params: Any
+
+    def step(self, state: Any, inp: m.AgvInputs) -> tuple[Any, m.AgvOutputs]:
+        """One reaction, and the traffic rule's hold over it (fleet/traffic.py): a held AGV
+        still takes its events (a stop must not be lost while it waits) but stands."""
+        state, out = self.react(state, inp, self.params)
+        return (state, STAND) if inp.hold else (state, out)
 
 
 def make(name: str, agv: m.AgvParams | None = None) -> Controller:

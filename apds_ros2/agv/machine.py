@@ -72,6 +72,7 @@ class AgvInputs:
     start: bool = False
     stop: bool = False
     turn_around: bool = False
+    hold: bool = False          # a fleet's traffic rule: stand while true (Controller.step)
 
 
 @dataclass(frozen=True)

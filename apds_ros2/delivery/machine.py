@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from apds_ros2 import constants as c
+from apds_ros2.fleet.traffic import flow
 from apds_ros2.package import NO_PACKAGE, Package
 from apds_ros2.track.geometry import Track
 
@@ -57,6 +58,7 @@ class DirectionRule(StrEnum):
 
     EXPECTED_TIME = 'expected_time'   # distance / speed, plus the turn-around if one is needed
     SHORTER_WAY = 'shorter_way'       # distance only (the rule before issue 13)
+    ONE_WAY = 'one_way'               # a fleet's: always the flow's way (fleet/traffic.py)
 
 
 DIRECTION_RULES = tuple(r.value for r in DirectionRule)
@@ -151,6 +153,15 @@ class DsState:
     reannounce: bool = False             # a selection was refused: say "available" again
     unsettled_since: float | None = None   # the AGV has not done what the phase needs since
     reissued_at: float | None = None     # the watchdog's last command
+    depart: bool = False                 # starting away from the station: head there first
+
+
+def start_state(track: Track, x: float, y: float, params: DsParams) -> DsState:
+    """A fleet vehicle's first state: at the station if it starts there, else on its way to
+    it (it departs on its first reaction). The course's one AGV starts at the station."""
+    if math.hypot(x - track.pickup.x, y - track.pickup.y) <= params.arrival_radius:
+        return DsState()
+    return DsState(phase=Phase.RETURNING, depart=True)
 
 
 def way_round(track: Track, s_from: float, going: int, s_to: float,
@@ -160,6 +171,8 @@ def way_round(track: Track, s_from: float, going: int, s_to: float,
     plans by it and the service model (analysis/service.py) predicts by it."""
     if params.direction_rule == DirectionRule.SHORTER_WAY:
         return track.shorter_direction(s_from, s_to)[0]
+    if params.direction_rule == DirectionRule.ONE_WAY:
+        return flow(track)
     other = -going
     ahead = track.distance_along(s_from, s_to, going) / params.speed
     behind = track.distance_along(s_from, s_to, other) / params.speed + params.turn_around_s
@@ -363,6 +376,11 @@ def _leave_house(s: DsState, inp: DsInputs, track: Track, params: DsParams,
 def _returning(s: DsState, inp: DsInputs, track: Track,
                params: DsParams) -> tuple[DsState, DsOutputs]:
     station = track.pickup
+    if s.depart:
+        action, direction = plan(track, inp.x, inp.y, inp.theta, station.x, station.y, params)
+        s, cmd = _command(replace(s, depart=False), action, direction, station.x, station.y,
+                          NO_PACKAGE)
+        return s, DsOutputs(cmd=cmd, available=False)
     if not _near(inp, station.x, station.y, params):
         return s, DsOutputs()
     s, cmd = _command(s, Action.STOP, 0, station.x, station.y, NO_PACKAGE)

@@ -7,6 +7,9 @@
       all_delivered: true          # end once every scenario request is delivered (default true)
       max_time: 2000               # ...or at this simulation time, whichever comes first
     start: {x: 52.5, y: 267.5, theta: 1.5708}   # optional start pose (default: the pickup)
+    vehicles: 3                    # a fleet (docs/fleet.md; default 1, the course)
+    starts: [{x: .., y: .., theta: ..}, ...]    # optional, one per vehicle (default: vehicle 1
+                                   # at `start`, each next one 60 ft behind along the road)
     requests:                      # timed requests, any order
       - {at: 2, delivery_time: 3, house: 3, deadline: 140}
       - {at: 5, delivery_time: 1, house: 1, deadline: 90, location: {x: 575, y: 265}}
@@ -21,7 +24,7 @@ Every time is in simulation seconds; ``deadline`` is absolute. Errors name the f
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +39,10 @@ from apds_ros2.ecs.config import (  # noqa: F401 - the lookup's names, re-export
     SimConfig,
     scenario_path,
 )
+from apds_ros2.ecs.fleet_judge import DEFAULT_SAFETY_DISTANCE_FT
 from apds_ros2.ecs.random_requests import RandomRequests
-from apds_ros2.ecs.world import FROM_SCENARIO, LOST, World
+from apds_ros2.ecs.world import FROM_SCENARIO, LOST, MAX_VEHICLES, STALLED, World
+from apds_ros2.fleet.traffic import TrafficParams, start_poses, start_problem
 from apds_ros2.track.geometry import DEFAULT_TRACK, Track, default_track, load_track
 
 DUE_TOLERANCE_S = 1e-9
@@ -90,6 +95,8 @@ class Scenario:
     start: tuple[float, float, float] | None = None
     description: str = ''
     source: str = '<scenario>'
+    vehicles: int = 1
+    starts: tuple[tuple[float, float, float], ...] = ()
 
     @property
     def total_requests(self) -> int:
@@ -204,12 +211,23 @@ def parse_scenario(data: Any, source: str = '<scenario>', name: str = 'scenario'
     """A Scenario from already-parsed YAML; ``source`` names it in errors."""
     top = _Fields(source, '', data if data is not None else {},
                   {'name', 'description', 'algorithm', 'end', 'start', 'requests', 'switches',
-                   'random'})
+                   'random', 'vehicles', 'starts'})
     end = _Fields(source, 'end', top.data.get('end', {}), {'all_delivered', 'max_time'})
     start = None
     if top.has('start'):
         s = _Fields(source, 'start', top.data['start'], {'x', 'y', 'theta'})
         start = (s.number('x'), s.number('y'), s.number('theta'))
+    vehicles = top.integer('vehicles', 1, minimum=1)
+    if vehicles > MAX_VEHICLES:
+        top.fail('vehicles', f'must be at most {MAX_VEHICLES}, got {vehicles}')
+    starts = []
+    for i, item in enumerate(top.items('starts')):
+        s = _Fields(source, f'starts[{i}]', item, {'x', 'y', 'theta'})
+        starts.append((s.number('x'), s.number('y'), s.number('theta')))
+    if starts and len(starts) != vehicles:
+        top.fail('starts', f'must give one pose per vehicle: {len(starts)} for {vehicles}')
+    if starts and start is not None:
+        top.fail('start', 'give `start` or `starts`, not both')
     switches = []
     for i, item in enumerate(top.items('switches')):
         sw = _Fields(source, f'switches[{i}]', item, {'at', 'algorithm'})
@@ -227,7 +245,37 @@ def parse_scenario(data: Any, source: str = '<scenario>', name: str = 'scenario'
         all_delivered=end.boolean('all_delivered', True),
         max_time=end.number('max_time', positive=True),
         requests=tuple(_request(source, i, item) for i, item in enumerate(top.items('requests'))),
-        switches=tuple(switches), random=batch, start=start, source=source)
+        switches=tuple(switches), random=batch, start=start, source=source,
+        vehicles=vehicles, starts=tuple(starts))
+
+
+def with_vehicles(scenario: Scenario, vehicles: int) -> Scenario:
+    """``scenario`` with ``vehicles`` vehicles (0: as it says); its own start poses are kept
+    only for its own count."""
+    if not vehicles or vehicles == scenario.vehicles:
+        return scenario
+    if not isinstance(vehicles, int) or not 1 <= vehicles <= MAX_VEHICLES:
+        raise ScenarioError(f'vehicles must be an integer from 1 to {MAX_VEHICLES}, '
+                            f'got {vehicles!r}')
+    start = scenario.start if scenario.start is not None else (
+        scenario.starts[0] if scenario.starts else None)
+    return replace(scenario, vehicles=vehicles, starts=(), start=start)
+
+
+def vehicle_poses(scenario: Scenario, track: Track, params: TrafficParams | None = None,
+                  safety_distance: float = DEFAULT_SAFETY_DISTANCE_FT
+                  ) -> list[tuple[float, float, float]] | None:
+    """A fleet scenario's start poses (None: one vehicle, the course's ``start``), refusing
+    with a ScenarioError those the traffic rule cannot start from (fleet/traffic.py)."""
+    if scenario.vehicles == 1:
+        return None
+    params = params or TrafficParams()
+    poses = list(scenario.starts) or start_poses(track, scenario.vehicles, scenario.start,
+                                                 params)
+    problem = start_problem(track, poses, params, safety_distance)
+    if problem is not None:
+        raise ScenarioError(f'{scenario.source}: vehicles: {problem}')
+    return poses
 
 
 def find_scenario(name: str | Path) -> Path:
@@ -309,6 +357,8 @@ class ScenarioRunner:
             return 'all delivered'
         if self.world.lost is not None:
             return LOST
+        if self.world.stalled is not None:
+            return STALLED
         if now >= self.scenario.max_time - DUE_TOLERANCE_S:
             return f'max_time {self.scenario.max_time:g} s reached'
         return None

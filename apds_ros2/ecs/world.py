@@ -17,12 +17,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.fleet_judge import (
+    DEFAULT_SAFETY_DISTANCE_FT,
+    DEFAULT_STALL_AFTER_S,
+    FleetJudge,
+)
 from apds_ros2.ecs.judge import BACK_ON_TRACK, LOST, OFF_TRACK, Judge, reach_limit  # noqa: F401
 from apds_ros2.ecs.results import metrics, results_json, rounded  # noqa: F401 (re-exported)
+from apds_ros2.ecs.vehicle import Vehicle
 from apds_ros2.package import Package
 from apds_ros2.track.geometry import Track
 
@@ -37,6 +44,10 @@ DELIVERED = 'delivered'
 REFUSED = 'refused'
 ALGORITHM = 'algorithm'
 LOCKSTEP_DROPPED = 'lockstep_dropped'   # a lockstep member was dropped (node-level)
+# A fleet's (fleet_judge.py): two vehicles closer than the safety distance; no progress.
+SAFETY = 'safety_violation'
+STALL = 'stall'
+STALLED = 'stalled'                     # end.reason of a run the judge found stalled
 
 # Where a package came from (PackageRecord.source).
 FROM_SCENARIO = 'scenario'
@@ -54,6 +65,7 @@ MAX_TIME_S = 1e7                 # s (~116 days): the latest deadline or scenari
 MAX_DELIVERY_TIME_S = 3600.0     # s: the longest stop at a house
 MAX_QUEUE = 10_000               # packages requested and not yet delivered
 MAX_SPEED_FTPS = 1e5             # |vx|, |vy|: ~3000 times the spec's 30 ft/s
+MAX_VEHICLES = 32                # a fleet's largest (the road holds fewer: fleet/traffic.py)
 MAX_TURN_RATE_RADPS = 1e3        # |omega|: ~5000 times the spec's pi/16 rad/s
 _VELOCITY_LIMITS = {'vx': MAX_SPEED_FTPS, 'vy': MAX_SPEED_FTPS, 'omega': MAX_TURN_RATE_RADPS}
 
@@ -77,9 +89,13 @@ class Event:
     topic: str = ''
     reason: str = ''
     detail: str = ''
+    vehicle: int = 0          # a fleet's vehicle it concerns (0: none, or a one-vehicle world)
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        if not self.vehicle:          # a one-vehicle world's events read as they always did
+            del out['vehicle']
+        return out
 
 
 @dataclass
@@ -97,6 +113,7 @@ class PackageRecord:
     picked_up: float | None = None
     dropped_off: float | None = None
     algorithm: str | None = None        # the algorithm in force when it was picked up
+    vehicle: int | None = None          # a fleet's vehicle that picked it up (None: the AGV)
 
     @property
     def lateness(self) -> float | None:
@@ -106,6 +123,8 @@ class PackageRecord:
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
         out['lateness'] = self.lateness
+        if self.vehicle is None:          # a one-vehicle world's records read as they did
+            del out['vehicle']
         return out
 
     def as_package(self) -> Package:
@@ -137,20 +156,29 @@ def _ft(distance: float) -> str:
 
 
 class World:
-    """The simulated world of one run; see the module docstring."""
+    """The simulated world of one run; see the module docstring.
+
+    ``pose``: vehicle 1's start (default: the pickup station); ``poses``: every vehicle's, for
+    a fleet (docs/fleet.md; then ``pose`` must not be given). With one vehicle the world and
+    its record are the course's: the fleet's rules (``fleet_judge``) apply only to more."""
 
     def __init__(self, track: Track, *, algorithm: str = c.FCFS,
                  substeps: int = DEFAULT_SUBSTEPS,
                  off_track_limit: float = DEFAULT_OFF_TRACK_LIMIT_FT,
                  pose: tuple[float, float, float] | None = None,
                  arrival_radius: float = c.ARRIVAL_RADIUS_FT,
-                 lost_limit: float | None = None) -> None:
+                 lost_limit: float | None = None,
+                 poses: Sequence[tuple[float, float, float]] | None = None,
+                 safety_distance: float = DEFAULT_SAFETY_DISTANCE_FT,
+                 stall_after: float = DEFAULT_STALL_AFTER_S) -> None:
         if algorithm not in c.ALGORITHMS:
             raise ValueError(f'algorithm must be one of {c.ALGORITHMS}, got {algorithm!r}')
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ValueError(f'substeps must be an integer >= 1, got {substeps!r}')
         if not (_finite(off_track_limit) and off_track_limit > 0):
             raise ValueError(f'off_track_limit must be > 0 ft, got {off_track_limit!r}')
+        if poses is not None and pose is not None:
+            raise ValueError('give the start pose or the fleet\'s start poses, not both')
         self.track = track
         self.algorithm = algorithm
         self.substeps = substeps
@@ -159,39 +187,72 @@ class World:
         lost_limit = reach_limit(track, self.arrival_radius) if lost_limit is None else lost_limit
         if not (_finite(lost_limit) and lost_limit > 0):
             raise ValueError(f'lost_limit must be > 0 ft, got {lost_limit!r}')
-        self.judge = Judge(self.off_track_limit, float(lost_limit), track.half_width)
-        x, y, theta = pose if pose is not None else (
-            track.pickup.x, track.pickup.y, track.start_heading)
-        if not _finite(x, y, theta):
-            raise ValueError(f'start pose must be finite, got {(x, y, theta)!r}')
-        self.x, self.y, self.theta = float(x), float(y), float(theta)
-        self.vx = self.vy = self.omega = 0.0
+        station = (track.pickup.x, track.pickup.y, track.start_heading)
+        starts = list(poses) if poses is not None else [pose if pose is not None else station]
+        if not 1 <= len(starts) <= MAX_VEHICLES:
+            raise ValueError(f'a world has 1 to {MAX_VEHICLES} vehicles, got {len(starts)}')
+        self.starts: list[tuple[float, float, float]] = []
+        self.vehicles: list[Vehicle] = []
+        for k, (x, y, theta) in enumerate(starts, start=1):
+            if not _finite(x, y, theta):
+                raise ValueError(f'start pose must be finite, got {(x, y, theta)!r}')
+            self.starts.append((float(x), float(y), float(theta)))
+            v = Vehicle(k, float(x), float(y), float(theta),
+                        Judge(self.off_track_limit, float(lost_limit), track.half_width))
+            v.e = self._displacement(v)
+            self.vehicles.append(v)
+        self.fleet = FleetJudge(safety_distance, stall_after) if len(starts) > 1 else None
         self.time = 0.0
-        self._hint: int | None = None
-        self.e = self._displacement()
-        # Start of the current unbroken interval of standing still (set when an interval is
-        # integrated with all velocities zero, cleared when one is integrated moving).
-        self._still_since: float | None = None
         self.packages: dict[int, PackageRecord] = {}
         self._next_id = 1
         self._dropped_off = 0            # packages delivered (the queue is the others)
-        self.carried: int | None = None
         self.queue_version = 0           # bumps on every change of the queue
         self.expected_scenario_requests = 0
         self.events: list[Event] = []
         self._pending: list[Event] = []
-        self.trace: list[tuple[float, float, float, float, float]] = []
-        self._judge(0.0, self.e, 0.0)
-        self._sample()
+        for v in self.vehicles:
+            self._judge(v, 0.0, v.e, 0.0)
+            self._sample(v)
         # Where the labelled point of each house sits off the centreline: a request location
         # may be as far off the track as the larger of that and the half-width.
         self._house_off = {h: math.hypot(p.x - p.stop_x, p.y - p.stop_y)
                            for h, p in track.houses.items()}
 
+    # --- vehicle 1, as the one-vehicle world and its readers know it ------------------------
+    @property
+    def v1(self) -> Vehicle:
+        return self.vehicles[0]
+
+    x = property(lambda self: self.v1.x, lambda self, value: setattr(self.v1, 'x', value))
+    y = property(lambda self: self.v1.y, lambda self, value: setattr(self.v1, 'y', value))
+    theta = property(lambda self: self.v1.theta,
+                     lambda self, value: setattr(self.v1, 'theta', value))
+    vx = property(lambda self: self.v1.vx, lambda self, value: setattr(self.v1, 'vx', value))
+    vy = property(lambda self: self.v1.vy, lambda self, value: setattr(self.v1, 'vy', value))
+    omega = property(lambda self: self.v1.omega,
+                     lambda self, value: setattr(self.v1, 'omega', value))
+    e = property(lambda self: self.v1.e, lambda self, value: setattr(self.v1, 'e', value))
+    carried = property(lambda self: self.v1.carried,
+                       lambda self, value: setattr(self.v1, 'carried', value))
+    judge = property(lambda self: self.v1.judge)
+    trace = property(lambda self: self.v1.trace)
+
     # --- state ---------------------------------------------------------------------------
     @property
+    def count(self) -> int:
+        """How many vehicles the world has."""
+        return len(self.vehicles)
+
+    def vehicle(self, number: int) -> Vehicle | None:
+        """Vehicle ``number`` (1..N), or None if there is none."""
+        if isinstance(number, int) and not isinstance(number, bool) and 1 <= number <= len(
+                self.vehicles):
+            return self.vehicles[number - 1]
+        return None
+
+    @property
     def queue(self) -> list[Package]:
-        """Requested and not delivered, in arrival (id) order, the carried one included."""
+        """Requested and not delivered, in arrival (id) order, the carried ones included."""
         return [p for p in self.packages.values() if p.dropped_off is None]
 
     @property
@@ -203,32 +264,46 @@ class World:
 
     @property
     def lost(self) -> dict[str, Any] | None:
-        """When and where the judge declared the vehicle lost (None: it is not)."""
-        return self.judge.lost
+        """When and where the judge declared a vehicle lost (None: none is); a fleet's names
+        the vehicle."""
+        if self.fleet is None:
+            return self.v1.judge.lost
+        found = [(v.judge.lost['time'], v.number, v.judge.lost) for v in self.vehicles
+                 if v.judge.lost is not None]
+        if not found:
+            return None
+        _, number, lost = min(found)
+        return {**lost, 'vehicle': number}
+
+    @property
+    def stalled(self) -> dict[str, Any] | None:
+        """When the judge found a fleet stalled (None: it is not, or one vehicle)."""
+        return None if self.fleet is None else self.fleet.stalled
 
     @property
     def max_abs_e(self) -> float:
-        return self.judge.max_abs_e
+        return max(v.judge.max_abs_e for v in self.vehicles)
 
     @property
     def time_beyond_limit(self) -> float:
-        return self.judge.time_beyond_limit
+        return max(v.judge.time_beyond_limit for v in self.vehicles)
 
     @property
     def time_beyond_half_width(self) -> float:
-        return self.judge.time_beyond_half_width
+        return max(v.judge.time_beyond_half_width for v in self.vehicles)
 
     @property
     def moving(self) -> bool:
-        return self.vx != 0.0 or self.vy != 0.0 or self.omega != 0.0
+        return self.v1.moving
 
-    def stood_still(self) -> float:
+    def stood_still(self, vehicle: int = 1) -> float:
         """Seconds the vehicle has stood still (zero velocities) with its current load."""
-        if self._still_since is None:
+        v = self.vehicles[vehicle - 1]
+        if v.still_since is None:
             return 0.0
-        since = self._still_since
-        if self.carried is not None:
-            since = max(since, self.packages[self.carried].picked_up)
+        since = v.still_since
+        if v.carried is not None:
+            since = max(since, self.packages[v.carried].picked_up)
         return self.time - since
 
     def drain_events(self) -> list[Event]:
@@ -238,18 +313,23 @@ class World:
 
     # --- kinematics ------------------------------------------------------------------------
     def set_velocity(self, vx: float | None = None, vy: float | None = None,
-                     omega: float | None = None, *, topic: str = '') -> Decision:
-        """Replace some commanded velocities (ft/s, ft/s, rad/s); the others hold."""
+                     omega: float | None = None, *, topic: str = '',
+                     vehicle: int = 1) -> Decision:
+        """Replace some of a vehicle's commanded velocities (ft/s, ft/s, rad/s); the others
+        hold."""
+        v = self.vehicle(vehicle)
+        if v is None:
+            return self._refuse(topic, 0, self._unknown(vehicle))
         given = {k: v for k, v in (('vx', vx), ('vy', vy), ('omega', omega)) if v is not None}
         bad = {k: v for k, v in given.items() if not _finite(v)}
         if bad:
-            return self._refuse(topic, 0, f'velocity must be finite, got {bad}')
+            return self._refuse(topic, 0, f'velocity must be finite, got {bad}', v)
         bad = {k: v for k, v in given.items() if abs(v) > _VELOCITY_LIMITS[k]}
         if bad:
             limits = ', '.join(f'|{k}| <= {_VELOCITY_LIMITS[k]:g}' for k in bad)
-            return self._refuse(topic, 0, f'velocity out of range ({limits}), got {bad}')
-        for k, v in given.items():
-            setattr(self, k, float(v))
+            return self._refuse(topic, 0, f'velocity out of range ({limits}), got {bad}', v)
+        for k, value in given.items():
+            setattr(v, k, float(value))
         return Decision(True)
 
     def advance(self, dt: float, now: float | None = None) -> None:
@@ -259,34 +339,53 @@ class World:
             raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
         t0 = self.time
         end = t0 + dt if now is None else float(now)
-        self.judge.rotate(self.vx, self.vy, self.omega, dt)
-        if self.moving:
-            self._still_since = None
-            h = dt / self.substeps
-            for i in range(1, self.substeps + 1):
-                self.x += self.vx * h
-                self.y += self.vy * h
-                self.theta += self.omega * h
-                self.e = self._displacement()
-                self._judge(end if i == self.substeps else t0 + i * h, self.e, h)
-        else:
-            if self._still_since is None:
-                self._still_since = t0
-            self._judge(end, self.e, dt)
+        moved = False
+        for v in self.vehicles:
+            v.judge.rotate(v.vx, v.vy, v.omega, dt)
+            if v.moving:
+                moved = True
+                v.still_since = None
+                h = dt / self.substeps
+                for i in range(1, self.substeps + 1):
+                    v.x += v.vx * h
+                    v.y += v.vy * h
+                    v.theta += v.omega * h
+                    v.e = self._displacement(v)
+                    self._judge(v, end if i == self.substeps else t0 + i * h, v.e, h)
+            else:
+                if v.still_since is None:
+                    v.still_since = t0
+                self._judge(v, end, v.e, dt)
         self.time = end
-        self._sample()
+        for v in self.vehicles:
+            self._sample(v)
+        if self.fleet is not None:
+            progressing = moved or any(self._standing_out(v) for v in self.vehicles)
+            waiting = len(self.packages) > self._dropped_off
+            for kind, reason, detail, number in self.fleet.observe(end, self.vehicles,
+                                                                   progressing, waiting):
+                self._event(kind, reason=reason, detail=detail, vehicle=number)
 
-    def _displacement(self) -> float:
-        e, p = self.track.locate(self.x, self.y, self.theta, self._hint)
-        self._hint = p.segment
+    def _standing_out(self, v: Vehicle) -> bool:
+        """Vehicle ``v`` stands at its package's house, its delivery_time not yet out."""
+        if v.carried is None or v.moving:
+            return False
+        p = self.packages[v.carried]
+        house = self.track.houses[p.house]
+        return (math.hypot(v.x - house.x, v.y - house.y) <= self.arrival_radius
+                and self.stood_still(v.number) < p.delivery_time + 1.0)
+
+    def _displacement(self, v: Vehicle) -> float:
+        e, p = self.track.locate(v.x, v.y, v.theta, v.hint)
+        v.hint, v.s = p.segment, p.s
         return e
 
-    def _sample(self) -> None:
-        self.trace.append((self.time, self.x, self.y, self.theta, self.e))
+    def _sample(self, v: Vehicle) -> None:
+        v.trace.append((self.time, v.x, v.y, v.theta, v.e))
 
-    def _judge(self, t: float, e: float, h: float) -> None:
-        for kind, reason, detail in self.judge.observe(t, e, h):
-            self._event(kind, time=t, reason=reason, detail=detail)
+    def _judge(self, v: Vehicle, t: float, e: float, h: float) -> None:
+        for kind, reason, detail in v.judge.observe(t, e, h):
+            self._event(kind, time=t, reason=reason, detail=detail, vehicle=self._tag(v))
 
     # --- rules -----------------------------------------------------------------------------
     def request_problem(self, house: int, delivery_time: float, deadline: float,
@@ -359,78 +458,100 @@ class World:
         return self.add_request(house, delivery_time, self.time + slack,
                                 topic=topic, source=source)
 
-    def pickup(self, package_id: int, *, topic: str = c.PICKUP) -> Decision:
-        """Load a package at the pickup station."""
+    def pickup(self, package_id: int, *, topic: str = c.PICKUP, vehicle: int = 1) -> Decision:
+        """Load a package at the pickup station onto ``vehicle``."""
+        v = self.vehicle(vehicle)
+        if v is None:
+            return self._refuse(topic, package_id, self._unknown(vehicle))
         p = self.packages.get(package_id)
         if p is None or p.dropped_off is not None:
-            return self._refuse(topic, package_id, f'package {package_id} is not in the queue')
-        if self.carried == package_id:
-            return self._refuse(topic, package_id, f'package {package_id} is already on the AGV')
+            return self._refuse(topic, package_id, f'package {package_id} is not in the queue',
+                                v)
+        if v.carried == package_id:
+            return self._refuse(topic, package_id,
+                                f'package {package_id} is already on {self._name(v)}', v)
         if p.picked_up is not None:
             return self._refuse(topic, package_id,
-                                f'package {package_id} was already picked up at {p.picked_up:g} s')
-        if self.carried is not None:
+                                f'package {package_id} was already picked up at '
+                                f'{p.picked_up:g} s', v)
+        if v.carried is not None:
             return self._refuse(topic, package_id,
-                                f'the AGV already carries package {self.carried}')
+                                f'{self._name(v)} already carries package {v.carried}', v)
         station = self.track.pickup
-        d = math.hypot(self.x - station.x, self.y - station.y)
+        d = math.hypot(v.x - station.x, v.y - station.y)
         if d > self.arrival_radius:
             return self._refuse(topic, package_id,
-                                f'the AGV is {d:.1f} ft from the pickup station at '
+                                f'{self._name(v)} is {d:.1f} ft from the pickup station at '
                                 f'({station.x:g}, {station.y:g}); the limit is '
-                                f'{self.arrival_radius:g} ft')
+                                f'{self.arrival_radius:g} ft', v)
         p.picked_up = self.time
         p.algorithm = self.algorithm
-        self.carried = package_id
+        if self.fleet is not None:
+            p.vehicle = v.number
+        v.carried = package_id
         self.queue_version += 1
         self._event(PICKED_UP, package_id=package_id, topic=topic,
-                    detail=f'house {p.house}, under {self.algorithm}')
+                    detail=f'house {p.house}, under {self.algorithm}', vehicle=self._tag(v))
         return Decision(True, package_id=package_id)
 
-    def deliver(self, package_id: int, *, topic: str = c.DELIVERED) -> Decision:
-        """Drop the carried package off at its house; it leaves the queue."""
-        if self.carried != package_id:
-            load = 'nothing' if self.carried is None else f'package {self.carried}'
+    def deliver(self, package_id: int, *, topic: str = c.DELIVERED,
+                vehicle: int = 1) -> Decision:
+        """Drop ``vehicle``'s package off at its house; it leaves the queue."""
+        v = self.vehicle(vehicle)
+        if v is None:
+            return self._refuse(topic, package_id, self._unknown(vehicle))
+        if v.carried != package_id:
+            load = 'nothing' if v.carried is None else f'package {v.carried}'
             return self._refuse(topic, package_id,
-                                f'package {package_id} is not on the AGV (it carries {load})')
+                                f'package {package_id} is not on {self._name(v)} '
+                                f'(it carries {load})', v)
         p = self.packages[package_id]
         house = self.track.houses[p.house]
-        d = math.hypot(self.x - house.x, self.y - house.y)
+        d = math.hypot(v.x - house.x, v.y - house.y)
         if d > self.arrival_radius:
             return self._refuse(topic, package_id,
-                                f'the AGV is {d:.1f} ft from house {p.house} at ({house.x:g}, '
-                                f'{house.y:g}); the limit is {self.arrival_radius:g} ft')
-        stood = self.stood_still()
+                                f'{self._name(v)} is {d:.1f} ft from house {p.house} at '
+                                f'({house.x:g}, {house.y:g}); the limit is '
+                                f'{self.arrival_radius:g} ft', v)
+        stood = self.stood_still(v.number)
         if stood + STILL_TOLERANCE_S < p.delivery_time:
             return self._refuse(topic, package_id,
-                                f'the AGV has stood still at house {p.house} for {stood:.2f} s '
-                                f'of the package\'s delivery_time {p.delivery_time:g} s')
+                                f'{self._name(v)} has stood still at house {p.house} for '
+                                f'{stood:.2f} s of the package\'s delivery_time '
+                                f'{p.delivery_time:g} s', v)
         p.dropped_off = self.time
         self._dropped_off += 1
-        self.carried = None
+        v.carried = None
         self.queue_version += 1
         self._event(DELIVERED, package_id=package_id, topic=topic,
-                    detail=f'house {p.house}, lateness {p.lateness:+.1f} s')
+                    detail=f'house {p.house}, lateness {p.lateness:+.1f} s', vehicle=self._tag(v))
         return Decision(True, package_id=package_id)
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> list[int]:
-        """The Reset button: the queue emptied (the carried package too), the vehicle at
-        ``pose`` (default: the pickup, as at the start) standing still. The clock runs on and
-        delivered records are kept. Returns the ids of the packages removed."""
-        x, y, theta = pose if pose is not None else (
-            self.track.pickup.x, self.track.pickup.y, self.track.start_heading)
-        if not _finite(x, y, theta):
-            raise ValueError(f'reset pose must be finite, got {(x, y, theta)!r}')
+        """The Reset button: the queue emptied (the carried packages too), the vehicle at
+        ``pose`` (default: where it started; a fleet's vehicles each at its start) standing
+        still. The clock runs on and delivered records are kept. Returns the ids of the
+        packages removed."""
+        if pose is not None and self.fleet is not None:
+            raise ValueError('a fleet is reset to its start poses; no pose may be given')
+        poses = [pose if pose is not None else (
+            self.track.pickup.x, self.track.pickup.y, self.track.start_heading)]
+        if self.fleet is not None:
+            poses = self.starts
+        for x, y, theta in poses:
+            if not _finite(x, y, theta):
+                raise ValueError(f'reset pose must be finite, got {(x, y, theta)!r}')
         removed = [p.id for p in self.queue]
         for pid in removed:
             del self.packages[pid]
-        self.carried = None
         self.queue_version += 1
-        self.vx = self.vy = self.omega = 0.0
-        self.x, self.y, self.theta = float(x), float(y), float(theta)
-        self._hint = None                # the pose jumped: project afresh
-        self.e = self._displacement()
-        self._still_since = None         # standing still starts again from here
+        for v, (x, y, theta) in zip(self.vehicles, poses, strict=True):
+            v.carried = None
+            v.vx = v.vy = v.omega = 0.0
+            v.x, v.y, v.theta = float(x), float(y), float(theta)
+            v.hint = None                # the pose jumped: project afresh
+            v.e = self._displacement(v)
+            v.still_since = None         # standing still starts again from here
         return removed
 
     def set_algorithm(self, name: str, *, topic: str = '') -> Decision:
@@ -448,33 +569,56 @@ class World:
         """An event decided outside the world's rules (e.g. a lockstep member dropped)."""
         return self._event(kind, topic=topic, reason=reason, detail=detail)
 
-    def _refuse(self, topic: str, package_id: int, reason: str) -> Decision:
-        self._event(REFUSED, package_id=package_id, topic=topic, reason=reason)
+    def _refuse(self, topic: str, package_id: int, reason: str,
+                v: Vehicle | None = None) -> Decision:
+        self._event(REFUSED, package_id=package_id, topic=topic, reason=reason,
+                    vehicle=0 if v is None else self._tag(v))
         return Decision(False, reason=reason, package_id=package_id)
 
     def _event(self, kind: str, *, time: float | None = None, package_id: int = 0,
-               topic: str = '', reason: str = '', detail: str = '') -> Event:
+               topic: str = '', reason: str = '', detail: str = '', vehicle: int = 0) -> Event:
         ev = Event(time=self.time if time is None else time, kind=kind, package_id=package_id,
-                   topic=topic, reason=reason, detail=detail)
+                   topic=topic, reason=reason, detail=detail, vehicle=vehicle)
         self.events.append(ev)
         self._pending.append(ev)
         return ev
 
+    def _tag(self, v: Vehicle) -> int:
+        """The vehicle an event names: none in a one-vehicle world (its record as it was)."""
+        return 0 if self.fleet is None else v.number
+
+    def _name(self, v: Vehicle) -> str:
+        return 'the AGV' if self.fleet is None else f'vehicle {v.number}'
+
+    def _unknown(self, number: Any) -> str:
+        return f'unknown vehicle {_show(number)} (vehicles: 1..{len(self.vehicles)})'
+
     # --- the judge -------------------------------------------------------------------------
     def results(self) -> dict[str, Any]:
-        """Everything the judge recorded (format in docs/simulator.md)."""
+        """Everything the judge recorded (format in docs/simulator.md; a fleet's additions in
+        docs/fleet.md)."""
         packages = list(self.packages.values())
-        return {
+        out = {
             **metrics(packages),
             'complete': self.complete,
             'time': self.time,
             'algorithm': self.algorithm,
             'packages': [p.as_dict() for p in packages],
-            'displacement': self.judge.as_dict(),
-            'lost': self.judge.lost,
-            'turn_arounds': self.judge.turn_arounds,
+            'displacement': self.v1.judge.as_dict(),
+            'lost': self.lost,
+            'turn_arounds': sum(v.judge.turn_arounds for v in self.vehicles),
             'refusals': sum(e.kind == REFUSED for e in self.events),
             'events': [e.as_dict() for e in self.events],
             'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
-            'trace': [list(row) for row in self.trace],
+            'trace': [list(row) for row in self.v1.trace],
         }
+        if self.fleet is not None:
+            out.update(self.fleet.as_dict())
+            out['vehicles'] = [{
+                'vehicle': v.number, 'start': list(start), 'displacement': v.judge.as_dict(),
+                'lost': v.judge.lost, 'turn_arounds': v.judge.turn_arounds,
+                'delivered': sum(p.vehicle == v.number and p.dropped_off is not None
+                                 for p in packages),
+                'trace': [list(row) for row in v.trace]}
+                for v, start in zip(self.vehicles, self.starts, strict=True)]
+        return out

@@ -71,6 +71,9 @@ class SsInputs:
     available: bool | None = None              # the DS's availability, when it arrived
     ds: DsView | None = None                   # the DS's status, when it arrived
     seen: Sequence[Package] | None = None      # the latest ECS queue, unchecked, when one came
+    # A fleet's (scheduler/fleet.py; the one-vehicle machine reads ``available`` and ``ds``):
+    fleet_available: tuple[tuple[int, bool], ...] = ()   # (vehicle, available) heard
+    fleet_ds: tuple[tuple[int, DsView], ...] = ()        # (vehicle, its DS's status) heard
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,9 @@ class SsOutputs:
     resent: Package | None = None       # a dispatched package the DS never took, sent again
     assumed_available: bool = False     # the AGV taken as available from the DS's status
     reacted: bool = True                # False: nothing to do, the state is as it was
+    # A fleet's: every selection of the reaction, to its vehicle, and the resent one's vehicle.
+    selections: tuple[tuple[int, Package], ...] = ()
+    resent_to: int = 0
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,8 @@ class SsSnapshot:
     pending: tuple[Package, ...] = ()         # in arrival order
     dispatched_ids: tuple[int, ...] = ()      # sorted
     agv_available: bool = False
+    free: tuple[int, ...] = ()                # a fleet's free vehicles, first free first
+    dispatched_vehicles: tuple[int, ...] = ()  # a fleet's: the vehicle of each dispatched id
 
 
 class QueueChange(NamedTuple):

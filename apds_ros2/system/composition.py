@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,7 @@ from apds_ros2 import constants as c
 from apds_ros2.agv import controllers
 from apds_ros2.agv import machine as agv
 from apds_ros2.delivery import machine as ds
+from apds_ros2.ecs.fleet_judge import DEFAULT_SAFETY_DISTANCE_FT, DEFAULT_STALL_AFTER_S
 from apds_ros2.ecs.scenario import (
     Scenario,
     ScenarioRunner,
@@ -32,9 +33,14 @@ from apds_ros2.ecs.scenario import (
     find_scenario,
     load_scenario,
     parse_scenario,
+    vehicle_poses,
+    with_vehicles,
 )
 from apds_ros2.ecs.world import FROM_SCENARIO, World
+from apds_ros2.fleet import traffic
+from apds_ros2.fleet.traffic import TrafficParams
 from apds_ros2.package import Package
+from apds_ros2.scheduler.fleet import FleetSchedulerMachine
 from apds_ros2.scheduler.machine import SchedulerMachine, SsInputs
 from apds_ros2.track.geometry import Track, default_track, load_track
 
@@ -54,6 +60,24 @@ class OfflineOptions:
     request_period: float = 1.0
     off_track_limit: float = 20.0
     lost_limit: float = 0.0            # 0 = derived from the track (ecs/judge.py)
+    vehicles: int = 0                  # 0 = the scenario's (1 unless it says; docs/fleet.md)
+    traffic: TrafficParams = field(default_factory=TrafficParams)
+    safety_distance: float = DEFAULT_SAFETY_DISTANCE_FT
+    stall_after: float = DEFAULT_STALL_AFTER_S
+
+
+@dataclass
+class _Car:
+    """One vehicle's machines in the composition, and what they said at the last step."""
+
+    agv_state: Any
+    ds_state: ds.DsState
+    velocity: agv.AgvOutputs | None = None
+    pickup: int | None = None
+    delivered: int | None = None
+    cmd_event: str | None = None
+    selection: Package | None = None       # the SS's, delivered to this DS at the next step
+    available: bool | None = None
 
 
 def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
@@ -67,6 +91,15 @@ def scenario_of(spec: str | Path | dict | Scenario) -> Scenario:
 
 
 SchedulerFactory = Callable[[str], SchedulerMachine]   # algorithm -> its SS machine
+
+
+def fleet_scheduler(factory: SchedulerFactory, algorithm: str, vehicles: int
+                    ) -> FleetSchedulerMachine:
+    """A fleet's SS machine (only the real one: the analysis's fixed-order SS is for one
+    vehicle; the fleet's optimum is analysis/fleet_optimum.py)."""
+    if factory is not SchedulerMachine:
+        raise ValueError('a fleet is scheduled by the fleet SS machine only')
+    return FleetSchedulerMachine(algorithm, vehicles=vehicles)
 WorldFactory = Callable[..., World]                    # World's signature (a subclass will do)
 
 
@@ -86,26 +119,31 @@ class Composition:
                  world: WorldFactory = World) -> None:
         o = self.options = options or OfflineOptions()
         self.track = track or (load_track(o.track_file) if o.track_file else default_track())
-        self.scenario = scenario_of(o.scenario)
+        self.scenario = with_vehicles(scenario_of(o.scenario), o.vehicles)
         check_against_track(self.scenario, self.track)
+        poses = vehicle_poses(self.scenario, self.track, o.traffic, o.safety_distance)
         self.world = world(self.track, algorithm=o.algorithm or self.scenario.algorithm,
                            substeps=o.substeps, off_track_limit=o.off_track_limit,
-                           lost_limit=o.lost_limit or None, pose=self.scenario.start)
+                           lost_limit=o.lost_limit or None,
+                           **({'pose': self.scenario.start} if poses is None else {
+                               'poses': poses, 'safety_distance': o.safety_distance,
+                               'stall_after': o.stall_after}))
+        self.fleet = poses is not None
         self.runner = ScenarioRunner(self.scenario, self.world)
         self.request_every = max(1, round(o.request_period / o.step))
-        self.machines = {alg: scheduler(alg) for alg in c.ALGORITHMS}
+        if self.fleet:
+            count = len(poses)
+            self.machines = {alg: fleet_scheduler(scheduler, alg, count) for alg in c.ALGORITHMS}
+            self.ds_params = replace(o.ds, direction_rule=ds.DirectionRule.ONE_WAY)
+        else:
+            self.machines = {alg: scheduler(alg) for alg in c.ALGORITHMS}
+            self.ds_params = o.ds
         self.active = self.world.algorithm
         self.controller = controller or controllers.make(o.controller, o.agv)
-        self.agv_state: Any = self.controller.initial_state()
-        self.ds_state = ds.DsState()
+        self.cars = [_Car(self.controller.initial_state(), ds.DsState() if not self.fleet else
+                          ds.start_state(self.track, v.x, v.y, self.ds_params))
+                     for v in self.world.vehicles]
         self.sent_version, self.sent_algorithm = -1, self.world.algorithm
-        # What each machine said at the previous step, delivered at this one.
-        self.velocity: agv.AgvOutputs | None = None
-        self.pickup: int | None = None
-        self.delivered: int | None = None
-        self.cmd_event: str | None = None
-        self.selection: Package | None = None
-        self.available: bool | None = None
         self.end: dict[str, Any] | None = None
         self.k = 0
         self.inject: list[tuple[int, float, float]] = []   # (house, delivery_time, deadline)
@@ -113,6 +151,18 @@ class Composition:
         self.commands: list[tuple[int, str, int, int]] = []  # (tick, action, direction, id)
         self.available_ticks: list[int] = []               # ticks the DS said available
         self.modes: list[str] | None = None                # AGV mode per tick, if wanted
+
+    # Vehicle 1's machines, as the one-vehicle analysis reads them.
+    agv_state = property(lambda self: self.cars[0].agv_state,
+                         lambda self, value: setattr(self.cars[0], 'agv_state', value))
+    ds_state = property(lambda self: self.cars[0].ds_state,
+                        lambda self, value: setattr(self.cars[0], 'ds_state', value))
+    velocity = property(lambda self: self.cars[0].velocity)
+    pickup = property(lambda self: self.cars[0].pickup)
+    delivered = property(lambda self: self.cars[0].delivered)
+    cmd_event = property(lambda self: self.cars[0].cmd_event)
+    selection = property(lambda self: self.cars[0].selection)
+    available = property(lambda self: self.cars[0].available)
 
     def copy(self) -> Composition:
         """An independent copy (the track, read-only, is shared)."""
@@ -132,13 +182,18 @@ class Composition:
         """The ECS's half of step k: what the machines said at k-1, the world to t_k, the
         scenario's and the injected requests."""
         w = self.world
-        if self.velocity is not None:
-            w.set_velocity(self.velocity.x_velocity, self.velocity.y_velocity,
-                           self.velocity.angular_velocity)
-        if self.delivered is not None:
-            w.deliver(self.delivered)
-        if self.pickup is not None:
-            w.pickup(self.pickup)
+        # In the simulator's order (lockstep/coordinator.py releases a step's topics sorted
+        # by name, the ECS sorts a fleet's reports by vehicle): velocities, drop-offs, pickups.
+        for n, car in enumerate(self.cars, start=1):
+            if car.velocity is not None:
+                w.set_velocity(car.velocity.x_velocity, car.velocity.y_velocity,
+                               car.velocity.angular_velocity, vehicle=n)
+        for n, car in enumerate(self.cars, start=1):
+            if car.delivered is not None:
+                w.deliver(car.delivered, vehicle=n)
+        for n, car in enumerate(self.cars, start=1):
+            if car.pickup is not None:
+                w.pickup(car.pickup, vehicle=n)
         if self.k > 0:
             w.advance(self.options.step, now=t)
         self.runner.apply_due(t)
@@ -169,25 +224,38 @@ class Composition:
             return False
 
         # --- every machine reacts to step k ---------------------------------------------
-        self.agv_state, self.velocity = self.controller.react(self.agv_state, agv.AgvInputs(
-            t=t, x=w.x, y=w.y, theta=w.theta, e=w.e,
-            start=self.cmd_event == 'start', stop=self.cmd_event == 'stop',
-            turn_around=self.cmd_event == 'turn_around'), self.controller.params)
+        held = traffic.holds(self.track, [(v.x, v.y, v.theta, v.s) for v in w.vehicles],
+                             o.traffic) if self.fleet else [False]
+        for car, v, hold in zip(self.cars, w.vehicles, held, strict=True):
+            car.agv_state, car.velocity = self.controller.step(car.agv_state, agv.AgvInputs(
+                t=t, x=v.x, y=v.y, theta=v.theta, e=v.e,
+                start=car.cmd_event == 'start', stop=car.cmd_event == 'stop',
+                turn_around=car.cmd_event == 'turn_around', hold=hold))
         ss = self.machines[self.active]
-        ss_out = ss.react(SsInputs(t=t, queue=queue, available=self.available))
-        self.ds_state, ds_out = ds.react(self.ds_state, ds.DsInputs(
-            t=t, x=w.x, y=w.y, theta=w.theta, selection=self.selection,
-            queue_ids=None if queue is None else frozenset(p.id for p in queue)),
-            self.track, o.ds)
+        if self.fleet:
+            ss_out = ss.react(SsInputs(t=t, queue=queue, fleet_available=tuple(
+                (n, car.available) for n, car in enumerate(self.cars, start=1)
+                if car.available is not None)))
+            chosen = dict(ss_out.selections)
+        else:
+            ss_out = ss.react(SsInputs(t=t, queue=queue, available=self.cars[0].available))
+            chosen = {1: ss_out.selected}
+        ids = None if queue is None else frozenset(p.id for p in queue)
+        outs = []
+        for n, (car, v) in enumerate(zip(self.cars, w.vehicles, strict=True), start=1):
+            car.ds_state, ds_out = ds.react(car.ds_state, ds.DsInputs(
+                t=t, x=v.x, y=v.y, theta=v.theta, selection=car.selection, queue_ids=ids),
+                self.track, self.ds_params)
+            outs.append(ds_out)
+            car.selection = chosen.get(n)
+            car.pickup = ds_out.pickup
+            car.delivered = None if ds_out.delivered is None else ds_out.delivered[0]
+            car.available = ds_out.available
+            car.cmd_event = None if ds_out.cmd is None else ds_out.cmd.action.value
         if switch_to is not None and switch_to != self.active:
             self.machines[switch_to].load(ss.snapshot())
             self.active = switch_to
-        self.selection = ss_out.selected
-        self.pickup = ds_out.pickup
-        self.delivered = None if ds_out.delivered is None else ds_out.delivered[0]
-        self.available = ds_out.available
-        self.cmd_event = None if ds_out.cmd is None else ds_out.cmd.action.value
-        self._record(ss_out.selected, ds_out)
+        self._record(ss_out.selected, outs[0])
         self.k += 1
         return True
 
