@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Availability.msg"
   "msg/DeliveryReport.msg"
   "msg/DeliveryStatus.msg"
+  "msg/FleetState.msg"
   "msg/LockstepAck.msg"
   "msg/LockstepTick.msg"
   "msg/ManagedNodeEvent.msg"

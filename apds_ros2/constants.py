@@ -38,6 +38,7 @@ LIFECYCLE_EVENTS: Final = '/apds/lifecycle/events'  # ManagedNodeEvent, manager 
 CLOCK: Final = '/clock'                     # rosgraph_msgs/Clock, ECS -> use_sim_time nodes
 EVENTS: Final = '/ecs/events'               # SimEvent, ECS -> anyone
 RESULTS: Final = '/ecs/results'             # RunResults, ECS -> recorders, reports: the record
+FLEET_STATE: Final = '/ecs/fleet'           # FleetState, ECS -> every AGV of a fleet: all poses
 TICK: Final = '/ecs/tick'                   # LockstepTick, ECS -> lockstep participants
 ACK: Final = '/ecs/ack'                     # LockstepAck, participants -> ECS
 SUBMIT_REQUEST: Final = '/ecs/submit_request'  # SubmitRequest service, anyone -> ECS
@@ -81,6 +82,30 @@ DS_LOAD_CHECKPOINT: Final = '~/load_checkpoint'  # SetDeliveryStatus: restore a 
 LIFECYCLE_CHANGE_STATE: Final = '~/change_state'  # lifecycle_msgs ChangeState (every node)
 LIFECYCLE_GET_STATE: Final = '~/get_state'        # lifecycle_msgs GetState (every node)
 LIFECYCLE_TRANSITION_EVENT: Final = '~/transition_event'  # lifecycle_msgs TransitionEvent
+
+
+# --- A fleet (docs/fleet.md): vehicle k's own topics under the namespace /agv<k> ---------------
+VEHICLE_NAMESPACE: Final = 'agv'            # + k: ROS names may not start with a digit
+VEHICLE_TOPICS: Final = (X_POSITION, Y_POSITION, ANGLE_POSITION, ANGLE_POSITION_SPEC,
+                         DISPLACEMENT, X_VELOCITY, Y_VELOCITY, ANGULAR_VELOCITY, CMD,
+                         AGV_STATE, DS_STATE)   # the others (/request, /pickup, ...) are shared
+
+
+def vehicle_namespace(k: int) -> str:
+    """The ROS namespace of a fleet's vehicle ``k`` (1..N): /agv<k>."""
+    return f'/{VEHICLE_NAMESPACE}{k}'
+
+
+def for_vehicle(topic: str, k: int) -> str:
+    """Vehicle ``k``'s name of a per-vehicle topic (``VEHICLE_TOPICS``); ``k`` 0: the course's
+    one AGV, whose topics keep the course's names."""
+    return topic if not k else vehicle_namespace(k) + topic
+
+
+def vehicle_node(node: str, k: int) -> str:
+    """The name the manager and the lockstep barrier know vehicle ``k``'s node ``node`` by
+    (agv2/ds); ``k`` 0: the node's own name."""
+    return node if not k else f'{VEHICLE_NAMESPACE}{k}/{node}'
 
 
 def under(node: str, name: str) -> str:

@@ -19,6 +19,7 @@ from rclpy.publisher import Publisher
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 
+from apds_ros2 import constants as c
 from apds_ros2.lockstep.join import JOIN_SETTLE_PARAMETER, join_when_settled
 from apds_ros2.lockstep.participant import LockstepParticipant
 from apds_ros2.node_support import declare, guarded
@@ -38,6 +39,19 @@ class ApdsLifecycleNode(LifecycleNode):
         self._first_pub: Publisher | None = None   # the first of them (``active`` asks it)
         self._plain: list[Publisher] = []          # publishers that speak while inactive
         self._made_services: list[Service] = []
+        self.vehicle = 0        # a fleet vehicle's node (AGV, DS) sets it: see ``topic``
+
+    def declare_vehicle(self) -> None:
+        """The ``vehicle`` and ``vehicles`` parameters of a per-vehicle node (AGV, DS)."""
+        self.vehicle = declare(self, 'vehicle', 0, "a fleet's vehicle this node drives (its "
+                               "topics under /agv<k>, docs/fleet.md); 0: the course's one AGV",
+                               low=0)
+        self.vehicles = declare(self, 'vehicles', 1, 'how many vehicles the fleet has', low=1)
+
+    def topic(self, name: str) -> str:
+        """This node's name of topic ``name``: a fleet vehicle's own topics are under its
+        namespace (constants.VEHICLE_TOPICS), the others shared."""
+        return c.for_vehicle(name, self.vehicle) if name in c.VEHICLE_TOPICS else name
 
     # --- what on_configure makes --------------------------------------------------------------
     def make_gate(self, on_step: Callable[[int, float], None],
@@ -55,7 +69,7 @@ class ApdsLifecycleNode(LifecycleNode):
         """One lifecycle publisher per (topic, type), with the topic's QoS; the first is the
         one ``active`` asks."""
         for topic, msg_type in topics:
-            self._pubs[topic] = self.create_lifecycle_publisher(msg_type, topic,
+            self._pubs[topic] = self.create_lifecycle_publisher(msg_type, self.topic(topic),
                                                                 qos_for(topic))
             if self._first_pub is None:
                 self._first_pub = self._pubs[topic]

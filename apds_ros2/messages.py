@@ -37,13 +37,22 @@ def message_problem(msg: PackageRequest) -> str | None:
 
 def snapshot_to_msg(s: SsSnapshot) -> SchedulerState:
     return SchedulerState(pending=[package_to_msg(p) for p in s.pending],
-                          dispatched_ids=list(s.dispatched_ids), agv_available=s.agv_available)
+                          dispatched_ids=list(s.dispatched_ids), agv_available=s.agv_available,
+                          free_vehicles=list(s.free),
+                          dispatched_vehicles=list(s.dispatched_vehicles))
 
 
 def snapshot_from_msg(msg: SchedulerState) -> SsSnapshot:
     return SsSnapshot(pending=tuple(package_from_msg(p) for p in msg.pending),
                       dispatched_ids=tuple(int(i) for i in msg.dispatched_ids),
-                      agv_available=bool(msg.agv_available))
+                      agv_available=bool(msg.agv_available),
+                      free=tuple(int(v) for v in msg.free_vehicles),
+                      dispatched_vehicles=tuple(int(v) for v in msg.dispatched_vehicles))
+
+
+def vehicle_of(msg_vehicle: int) -> int:
+    """The vehicle a message names: 0 (a course program's, which does not say) is vehicle 1."""
+    return int(msg_vehicle) or 1
 
 
 def command_from_msg(msg: AgvCommand) -> commands.Command:

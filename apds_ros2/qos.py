@@ -17,6 +17,8 @@ Three kinds (docs/architecture.md has the table):
   (``apds_ros2.lockstep``); at 10-20 Hz on one host reliability costs nothing measurable.
 """
 
+import re
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from apds_ros2 import constants as c
@@ -62,12 +64,32 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     c.Y_VELOCITY: STREAM,
     c.ANGULAR_VELOCITY: STREAM,
     c.AGV_STATE: STREAM,
+    c.FLEET_STATE: STREAM,
 }
+
+
+_VEHICLE = re.compile(r'^/agv\d+(/.+)$')
 
 
 def qos_for(topic: str) -> QoSProfile:
     """The QoS of a topic; a namespaced course topic (/1/AGVxVelocity) takes its base's."""
     if topic in TOPIC_QOS:
         return TOPIC_QOS[topic]
+    fleet = _VEHICLE.match(topic)              # a fleet vehicle's own topic: /agv2/apds/cmd
+    if fleet is not None and fleet.group(1) in TOPIC_QOS:
+        return TOPIC_QOS[fleet.group(1)]
     base = '/' + topic.rstrip('/').rsplit('/', 1)[-1]
     return TOPIC_QOS.get(base, STREAM)
+
+
+def fleet_reader(topic: str, writers: int) -> QoSProfile:
+    """A reader's QoS of a STATE topic that ``writers`` publishers share (a fleet's DSs on
+    /apds/available): the topic's, deep enough to hold one message of each, since keep-last 1
+    on a keyless topic keeps one sample across all writers. Depth is the reader's own: it
+    stays compatible with the writers' depth 1, and a late joiner still gets each writer's
+    latest."""
+    base = qos_for(topic)
+    if writers <= 1:
+        return base
+    return QoSProfile(history=base.history, depth=max(base.depth, writers),
+                      reliability=base.reliability, durability=base.durability)

@@ -20,3 +20,6 @@ ecs_sim:
     results_file: ''          # '' = write none
     stop_at_end: true
     seed: 0                   # the Add to Q generator's seed
+    vehicles: 0               # a fleet's vehicles (docs/fleet.md); 0 = the scenario's (1)
+    safety_distance: 20.0     # ft: a fleet's vehicles closer than this: a safety violation
+    stall_after: 60.0         # s: a fleet with work and no progress this long is stalled

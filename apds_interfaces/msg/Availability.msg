@@ -5,3 +5,4 @@
 bool available              # true: the AGV waits at the station; false: a delivery is under way
 uint32 last_delivered_id    # the package delivered last, PackageRequest.ID_UNASSIGNED if none
 float64 time                # seconds of simulation time of this report
+uint8 vehicle               # a fleet's vehicle reporting (1..N); 0 = the one AGV (vehicle 1)

@@ -5,3 +5,4 @@
 
 uint32 id          # the delivered package
 float64 time       # seconds of simulation time of the drop-off, as the DS saw it
+uint8 vehicle      # a fleet's vehicle that dropped it off (1..N); 0 = the one AGV (vehicle 1)

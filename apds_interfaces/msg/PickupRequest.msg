@@ -5,3 +5,4 @@
 
 uint32 id          # the package to load
 float64 time       # seconds of simulation time when the DS asked
+uint8 vehicle      # a fleet's vehicle to load (1..N); 0 = the course's one AGV (vehicle 1)

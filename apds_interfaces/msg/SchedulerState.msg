@@ -4,3 +4,5 @@
 PackageRequest[] pending     # waiting packages, arrival_time stamped, in arrival order
 uint32[] dispatched_ids      # packages already selected (never to be selected again)
 bool agv_available           # whether the DS last said the AGV is available
+uint8[] free_vehicles        # a fleet: the free vehicles, first free first (empty: one AGV)
+uint8[] dispatched_vehicles  # a fleet: the vehicle of each dispatched id (empty: one AGV)

@@ -14,14 +14,16 @@ import time
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import Float64
 
-from apds_interfaces.msg import AgvCommand, AgvState
+from apds_interfaces.msg import AgvCommand, AgvState, FleetState
 from apds_ros2 import constants as c
 from apds_ros2 import latency_trace
 from apds_ros2.agv import commands, controllers
 from apds_ros2.agv import machine as m
+from apds_ros2.fleet.traffic import DEFAULT_HEADWAY_FT, TrafficParams, holds
 from apds_ros2.lifecycle_node import ApdsLifecycleNode
 from apds_ros2.messages import command_from_msg
 from apds_ros2.node_support import declare, guarded, run_node
+from apds_ros2.track.geometry import default_track
 
 _ACTIONS = {AgvCommand.ACTION_STOP: 'stop', AgvCommand.ACTION_START: 'start',
             AgvCommand.ACTION_TURN_AROUND: 'turn_around'}
@@ -32,6 +34,7 @@ class AgvNode(ApdsLifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(c.AGV_NODE, **kwargs)
+        self.declare_vehicle()
         self._controller = declare(self, 'controller', 'spec',
                                    "'spec': the spec's Fig. 2 machine; 'tracker': the PD "
                                    'tracking controller of apds_ros2/agv/tracker.py')
@@ -58,6 +61,10 @@ class AgvNode(ApdsLifecycleNode):
         self._intake = commands.Intake()
         self.ignored_history = 0            # latched commands not executed (recovery)
         self._trace = latency_trace.from_parameter(self)   # opt-in: bench/bench_latency.py
+        self._traffic = TrafficParams(headway=declare(
+            self, 'headway', DEFAULT_HEADWAY_FT, "ft: a fleet's AGV stands while another is "
+            'this close ahead (fleet/traffic.py)', low=0.0))
+        self._hold = False                  # a fleet's traffic rule holds this AGV this step
 
     @property
     def mode(self) -> str:
@@ -68,15 +75,20 @@ class AgvNode(ApdsLifecycleNode):
     @guarded
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         ctl = controllers.from_values(self._controller, self._p)
+        self._controller_now = ctl
         self._react, self._params, self._initial = ctl.react, ctl.params, ctl.initial_state
+        self._track = default_track() if self.vehicle else None
         self._state = ctl.initial_state()
         self.lifecycle_publishers([(c.X_VELOCITY, Float64), (c.Y_VELOCITY, Float64),
                                    (c.ANGULAR_VELOCITY, Float64), (c.AGV_STATE, AgvState)])
         gate = self.make_gate(self._on_step)
-        inputs = [gate.subscribe(Float64, topic, lambda msg, key=key: self._sensed(key, msg))
+        inputs = [gate.subscribe(Float64, self.topic(topic),
+                                 lambda msg, key=key: self._sensed(key, msg))
                   for topic, key in ((c.X_POSITION, 'x'), (c.Y_POSITION, 'y'),
                                      (c.ANGLE_POSITION, 'theta'), (c.DISPLACEMENT, 'e'))]
-        inputs.append(gate.subscribe(AgvCommand, c.CMD, self._on_cmd))
+        inputs.append(gate.subscribe(AgvCommand, self.topic(c.CMD), self._on_cmd))
+        if self.vehicle:
+            inputs.append(gate.subscribe(FleetState, c.FLEET_STATE, self._on_fleet))
         self.join_when_settled(inputs)
         self.get_logger().info(f'configured ({self._controller} controller): {self._params}')
         return TransitionCallbackReturn.SUCCESS
@@ -103,6 +115,12 @@ class AgvNode(ApdsLifecycleNode):
             self._sense[key] = value
         else:
             self.get_logger().warning(f'ignored non-finite {key} reading {value!r}')
+
+    def _on_fleet(self, msg: FleetState) -> None:
+        """Where every vehicle is: the traffic rule says whether this one waits."""
+        places = list(zip(msg.x, msg.y, msg.theta, msg.s, strict=True))
+        if len(places) >= self.vehicle:
+            self._hold = holds(self._track, places, self._traffic)[self.vehicle - 1]
 
     def _on_cmd(self, msg: AgvCommand) -> None:
         self._take(command_from_msg(msg))
@@ -135,9 +153,9 @@ class AgvNode(ApdsLifecycleNode):
             self._take(early)
         event, self._event = self._event, None
         inp = m.AgvInputs(t=t, start=event == 'start', stop=event == 'stop',
-                          turn_around=event == 'turn_around', **self._sense)
+                          turn_around=event == 'turn_around', hold=self._hold, **self._sense)
         before = self._state.mode
-        self._state, out = self._react(self._state, inp, self._params)
+        self._state, out = self._controller_now.step(self._state, inp)
         gate = self._gate
         # The ECS holds the last command until the next, as the course simulator does: send a
         # component only when it changes (in straight and at a stop, nothing changes).

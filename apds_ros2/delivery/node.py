@@ -34,6 +34,7 @@ from apds_ros2.messages import (
     package_from_msg,
     state_from_status,
     status_msg,
+    vehicle_of,
 )
 from apds_ros2.node_support import declare, guarded, run_node
 from apds_ros2.track.geometry import Track, default_track, load_track
@@ -52,6 +53,7 @@ class DeliveryNode(ApdsLifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(c.DS_NODE, **kwargs)
+        self.declare_vehicle()
         self._track_file = declare(self, 'track_file', '',
                                    'Track file (docs/track.md); empty = the course track.')
         self._values = dict(
@@ -69,7 +71,8 @@ class DeliveryNode(ApdsLifecycleNode):
             direction_rule=declare(
                 self, 'direction_rule', m.DirectionRule.EXPECTED_TIME.value,
                 "the way round: 'expected_time' (distance at speed plus the turn-around "
-                "if the AGV faces the other way) or 'shorter_way' (distance only)"),
+                "if the AGV faces the other way), 'shorter_way' (distance only) or "
+                "'one_way' (a fleet's: always the flow's way, docs/fleet.md)"),
             speed=declare(self, 'speed', c.STRAIGHT_SPEED_FTPS,
                           "ft/s: the AGV's straight speed, to reckon a way's time", low=0.0),
             turn_around_rate=declare(
@@ -84,6 +87,7 @@ class DeliveryNode(ApdsLifecycleNode):
         self._queue_ids: frozenset[int] | None = None    # this step's /request, if any
         self._sent_key: tuple | None = None
         self.reissued = 0                                 # leg commands issued again
+        self._fresh = False       # a fleet vehicle's first state waits for its first pose
 
     @property
     def phase(self) -> str:
@@ -96,12 +100,14 @@ class DeliveryNode(ApdsLifecycleNode):
         self._params = m.DsParams(**self._values)
         self._track = load_track(self._track_file) if self._track_file else default_track()
         self._state = m.resumed(self._state, m.DsState())
+        self._fresh = bool(self.vehicle)
         self.lifecycle_publishers([(c.CMD, AgvCommand), (c.PICKUP, PickupRequest),
                                    (c.DELIVERED, DeliveryReport), (c.AVAILABLE, Availability),
                                    (c.DS_STATE, DeliveryStatus)])
         self.service(SetDeliveryStatus, LOAD_CHECKPOINT, self._load_checkpoint)
         gate = self.make_gate(self._on_step)
-        inputs = [gate.subscribe(Float64, topic, lambda msg, key=key: self._sensed(key, msg))
+        inputs = [gate.subscribe(Float64, self.topic(topic),
+                                 lambda msg, key=key: self._sensed(key, msg))
                   for topic, key in ((c.X_POSITION, 'x'), (c.Y_POSITION, 'y'),
                                      (c.ANGLE_POSITION, 'theta'))]
         # /apds/selected has a writer only while an SS is configured: not waited for.
@@ -122,6 +128,7 @@ class DeliveryNode(ApdsLifecycleNode):
                          response: SetDeliveryStatus.Response) -> SetDeliveryStatus.Response:
         def load() -> str:
             s = self._state = m.resumed(self._state, state_from_status(request.status))
+            self._fresh = False
             message = (f'resuming {s.phase.value}' + (
                 f' with package {s.package.id}' if s.package else '') + f', seq {s.seq}')
             self.get_logger().info(f'checkpoint loaded: {message}')
@@ -135,6 +142,8 @@ class DeliveryNode(ApdsLifecycleNode):
             self._pose[key] = value
 
     def _on_selection(self, msg: Selection) -> None:
+        if self.vehicle and vehicle_of(msg.vehicle) != self.vehicle:
+            return                       # another vehicle's (the SS's topic is shared)
         p, log = msg.package, self.get_logger()
         reason = message_problem(p)
         if reason is not None:
@@ -157,6 +166,10 @@ class DeliveryNode(ApdsLifecycleNode):
             return
         if any(math.isnan(v) for v in self._pose.values()):
             return   # no pose from the ECS yet
+        if self._fresh:
+            self._fresh = False
+            self._state = m.resumed(self._state, m.start_state(
+                self._track, self._pose['x'], self._pose['y'], self._params))
         inp = m.DsInputs(t=t, queue_ids=self._queue_ids, **self._pose)
         self._queue_ids = None
         self._state, out = m.react(self._state, inp, self._track, self._params)
@@ -164,11 +177,13 @@ class DeliveryNode(ApdsLifecycleNode):
         if out.problem:
             log.error(out.problem)
         if out.pickup is not None:
-            gate.publish(pubs[c.PICKUP], PickupRequest(id=out.pickup, time=t))
+            gate.publish(pubs[c.PICKUP], PickupRequest(id=out.pickup, time=t,
+                                                         vehicle=self.vehicle))
             log.info(f'picking up package {out.pickup} at t={t:.1f} s')
         if out.delivered is not None:
             pid, when = out.delivered
-            gate.publish(pubs[c.DELIVERED], DeliveryReport(id=pid, time=when))
+            gate.publish(pubs[c.DELIVERED], DeliveryReport(id=pid, time=when,
+                                                            vehicle=self.vehicle))
             log.info(f'delivered package {pid} at t={when:.1f} s')
         if out.reissued is not None:
             self.reissued += 1
@@ -177,7 +192,8 @@ class DeliveryNode(ApdsLifecycleNode):
             gate.publish(pubs[c.CMD], command_to_msg(out.cmd, t))
         if out.available is not None:
             gate.publish(pubs[c.AVAILABLE], Availability(
-                available=out.available, last_delivered_id=s.last_delivered_id, time=t))
+                available=out.available, last_delivered_id=s.last_delivered_id, time=t,
+                vehicle=self.vehicle))
         key = _key(s)
         if key != self._sent_key:
             self._sent_key = key

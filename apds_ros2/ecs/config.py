@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from apds_ros2 import constants as c
+from apds_ros2.ecs.fleet_judge import DEFAULT_SAFETY_DISTANCE_FT, DEFAULT_STALL_AFTER_S
 from apds_ros2.ecs.world import DEFAULT_OFF_TRACK_LIMIT_FT, DEFAULT_SUBSTEPS, MAX_TIME_S
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'data' / 'scenarios'
@@ -26,7 +27,8 @@ DEFAULT_PARTICIPANTS = (c.AGV_NODE, c.SS_FCFS_NODE, c.SS_EDF_NODE, c.DS_NODE, c.
 _BOUNDS = {'step': (1e-3, 60.0), 'real_time_factor': (1e-3, 1e3), 'physics_substeps': (1, 1000),
            'request_period': (1e-3, MAX_TIME_S), 'off_track_limit': (1e-3, 1e6),
            'lost_limit': (0.0, 1e6),
-           'lockstep_ack_timeout': (1e-3, 3600.0)}
+           'lockstep_ack_timeout': (1e-3, 3600.0), 'vehicles': (0, 32),
+           'safety_distance': (1e-3, 1e3), 'stall_after': (1e-3, MAX_TIME_S)}
 MAX_TEXT_CHARS = 1024          # a string parameter (a path, a name)
 _NODE_NAME = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*')
 
@@ -55,6 +57,11 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('results_file', '', "Where to write the results JSON at the end; '' = nowhere."),
     ('stop_at_end', True, 'Stop stepping when the scenario ends.'),
     ('seed', 0, 'Seed of the Add to Q random generator.'),
+    ('vehicles', 0, "A fleet's vehicles (docs/fleet.md); 0 = the scenario's (1 unless it says)."),
+    ('safety_distance', DEFAULT_SAFETY_DISTANCE_FT,
+     "ft: a fleet's vehicles closer than this are a safety violation (an event each time)."),
+    ('stall_after', DEFAULT_STALL_AFTER_S,
+     "s: a fleet with packages waiting and no progress this long is stalled; the run ends."),
 )
 
 
@@ -79,6 +86,9 @@ class SimConfig:
     results_file: str
     stop_at_end: bool
     seed: int
+    vehicles: int = 0
+    safety_distance: float = DEFAULT_SAFETY_DISTANCE_FT
+    stall_after: float = DEFAULT_STALL_AFTER_S
 
 
 def shipped_scenarios() -> list[str]:

@@ -30,6 +30,7 @@ from std_srvs.srv import Trigger
 
 from apds_interfaces.msg import (
     DeliveryReport,
+    FleetState,
     PackageQueue,
     PackageRequest,
     PickupRequest,
@@ -42,9 +43,9 @@ from apds_ros2 import latency_trace
 from apds_ros2.ecs import world as w
 from apds_ros2.ecs.config import PARAMETERS, checked_config
 from apds_ros2.ecs.random_requests import RandomRequests
-from apds_ros2.ecs.scenario import ScenarioRunner, load_inputs
+from apds_ros2.ecs.scenario import ScenarioRunner, load_inputs, vehicle_poses, with_vehicles
 from apds_ros2.lockstep.coordinator import LockstepCoordinator
-from apds_ros2.messages import package_to_msg
+from apds_ros2.messages import package_to_msg, vehicle_of
 from apds_ros2.node_support import declare, run_node
 from apds_ros2.qos import qos_for
 
@@ -60,6 +61,8 @@ _KINDS = {
     w.LOCKSTEP_DROPPED: SimEvent.KIND_REFUSED,
     # Nor a lost kind: the judge's verdict goes out as an off-track event, reason "... lost".
     w.LOST: SimEvent.KIND_OFF_TRACK,
+    w.SAFETY: SimEvent.KIND_SAFETY,
+    w.STALL: SimEvent.KIND_STALL,
 }
 START_POLL_S = 0.02        # lockstep: how often to check whether every participant joined
 WATCHDOG_S = 0.05          # lockstep: ack timeouts, and the pace of a run with no members
@@ -81,9 +84,19 @@ class EcsSimNode(Node):
         self.config = cfg = checked_config(
             {name: declare(self, name, default, text) for name, default, text in PARAMETERS})
         track, scenario = load_inputs(cfg)
+        scenario = with_vehicles(scenario, cfg.vehicles)
+        poses = vehicle_poses(scenario, track, safety_distance=cfg.safety_distance)
         self.world = w.World(track, algorithm=cfg.algorithm or scenario.algorithm,
                              substeps=cfg.physics_substeps, off_track_limit=cfg.off_track_limit,
-                             lost_limit=cfg.lost_limit or None, pose=scenario.start)
+                             lost_limit=cfg.lost_limit or None,
+                             **({'pose': scenario.start} if poses is None else {
+                                 'poses': poses, 'safety_distance': cfg.safety_distance,
+                                 'stall_after': cfg.stall_after}))
+        # A fleet (docs/fleet.md): vehicle k's samples and velocities under /agv<k>; /pickup
+        # and /delivered shared, naming the vehicle, applied in vehicle order at the step.
+        self.fleet = poses is not None
+        self._vehicles = range(1, self.world.count + 1) if self.fleet else range(0)
+        self._reports: list[tuple[int, int, int, Any]] = []   # (kind, vehicle, n, msg)
         self.runner = ScenarioRunner(scenario, self.world)
         self._buttons = RandomRequests(track.houses, cfg.seed)
         self.finished = False
@@ -98,11 +111,16 @@ class EcsSimNode(Node):
         self._pending_adds: list[PackageRequest] = []
         self._lockstep = cfg.mode == c.LOCKSTEP
 
-        outputs = [(Float64, topic) for topic in (
-            c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
-            c.DISPLACEMENT)]
+        # (the published name, the course's name, the vehicle's index) of every sample, in the
+        # order sent each step
+        self._sample_order = [(topic, topic, 0) for topic in _SAMPLE_ORDER] if not self.fleet \
+            else [(c.for_vehicle(topic, k), topic, k - 1) for k in self._vehicles
+                  for topic in _SAMPLE_ORDER[:5]] + [(t, t, 0) for t in _SAMPLE_ORDER[5:]]
+        outputs = [(Float64, name) for name, _, _ in self._sample_order if name != c.CLOCK]
         outputs += [(Clock, c.CLOCK), (PackageQueue, c.REQUEST), (String, c.ALGORITHM),
                     (SimEvent, c.EVENTS), (RunResults, c.RESULTS)]
+        if self.fleet:
+            outputs.append((FleetState, c.FLEET_STATE))
         self._pubs: dict[str, Publisher] = {
             topic: self.create_publisher(msg_type, topic, qos_for(topic))
             for msg_type, topic in outputs}
@@ -112,12 +130,11 @@ class EcsSimNode(Node):
         # is not built or sent (in lockstep nobody reads /time, /clock or /AVGanglePosition):
         # it would reach no one, and it is not counted either, so the counts stay exact.
         self._samples: dict[str, tuple[Publisher, Any]] = {
-            topic: (self._pubs[topic], Float64(check_fields=False)) for topic in (
-                c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
-                c.DISPLACEMENT)}
+            name: (self._pubs[name], Float64(check_fields=False))
+            for name, _, _ in self._sample_order if name != c.CLOCK}
         self._samples[c.CLOCK] = (self._pubs[c.CLOCK], Clock())
         self._trace = latency_trace.from_parameter(self)   # opt-in: bench/bench_latency.py
-        self._read: list[tuple[str, Publisher, Any]] = []   # the samples with a reader
+        self._read: list[tuple[str, int, Publisher, Any]] = []   # the samples with a reader
         self._read_at = -float('inf')                       # wall time of that answer
 
         self._coordinator: LockstepCoordinator | None = None
@@ -131,11 +148,18 @@ class EcsSimNode(Node):
         # counted at step 0 like any output (docs/lockstep.md); step 0 does not send it again.
         self._sent_algorithm = self.world.algorithm
         self._send(self._pubs[c.ALGORITHM], String(data=self.world.algorithm))
-        inputs = ((Float64, c.X_VELOCITY, self._on_x_velocity),
+        inputs = [(Float64, c.X_VELOCITY, self._on_x_velocity),
                   (Float64, c.Y_VELOCITY, self._on_y_velocity),
-                  (Float64, c.ANGULAR_VELOCITY, self._on_angular_velocity),
-                  (PickupRequest, c.PICKUP, self._on_pickup),
-                  (DeliveryReport, c.DELIVERED, self._on_delivered))
+                  (Float64, c.ANGULAR_VELOCITY, self._on_angular_velocity)]
+        if self.fleet:
+            inputs = [(Float64, c.for_vehicle(topic, k),
+                       lambda msg, k=k, key=key, topic=topic: self.world.set_velocity(
+                           **{key: msg.data}, topic=c.for_vehicle(topic, k), vehicle=k))
+                      for k in self._vehicles for topic, key in (
+                          (c.X_VELOCITY, 'vx'), (c.Y_VELOCITY, 'vy'),
+                          (c.ANGULAR_VELOCITY, 'omega'))]
+        inputs += [(PickupRequest, c.PICKUP, self._on_pickup),
+                   (DeliveryReport, c.DELIVERED, self._on_delivered)]
         for msg_type, topic, callback in inputs:
             if self._coordinator is not None:
                 self._coordinator.subscribe(msg_type, topic, callback)
@@ -199,11 +223,27 @@ class EcsSimNode(Node):
         self._flush_events()
 
     def _on_pickup(self, msg: PickupRequest) -> None:
-        self.world.pickup(int(msg.id))
+        if self.fleet and self._lockstep:
+            self._reports.append((1, vehicle_of(msg.vehicle), len(self._reports), msg))
+            return
+        self.world.pickup(int(msg.id), vehicle=vehicle_of(msg.vehicle))
         self._flush_events()
 
     def _on_delivered(self, msg: DeliveryReport) -> None:
-        self.world.deliver(int(msg.id))
+        if self.fleet and self._lockstep:
+            self._reports.append((0, vehicle_of(msg.vehicle), len(self._reports), msg))
+            return
+        self.world.deliver(int(msg.id), vehicle=vehicle_of(msg.vehicle))
+
+    def _apply_reports(self) -> None:
+        """A fleet's step's drop-offs, then its pickups, each in vehicle order: the same
+        order whatever order DDS brought them in (system/composition.py applies them so)."""
+        reports, self._reports = sorted(self._reports, key=lambda r: r[:3]), []
+        for kind, vehicle, _, msg in reports:
+            if kind == 0:
+                self.world.deliver(int(msg.id), vehicle=vehicle)
+            else:
+                self.world.pickup(int(msg.id), vehicle=vehicle)
         self._flush_events()
 
     def _on_add_request(self, msg: PackageRequest) -> None:
@@ -328,6 +368,8 @@ class EcsSimNode(Node):
     def _run_step(self, k: int) -> None:
         step = self.config.step
         t = k * step
+        if self._reports:
+            self._apply_reports()
         if k > 0:
             self.world.advance(step, now=t)
         adds, self._pending_adds = self._pending_adds, []
@@ -392,13 +434,13 @@ class EcsSimNode(Node):
             return
         log = self.get_logger()
         for ev in events:
-            if ev.kind in (w.REFUSED, w.OFF_TRACK, w.LOST):
+            if ev.kind in (w.REFUSED, w.OFF_TRACK, w.LOST, w.SAFETY, w.STALL):
                 log.warning(f'{ev.time:.1f} s {ev.kind} {ev.topic} {ev.package_id}: {ev.reason}')
             elif ev.kind != w.BACK_ON_TRACK:
                 log.info(f'{ev.time:.1f} s {ev.kind} {ev.package_id}: {ev.detail}')
             self._send(self._pubs[c.EVENTS], SimEvent(
                 kind=_KINDS[ev.kind], package_id=ev.package_id, topic=ev.topic,
-                reason=ev.reason, detail=ev.detail, time=ev.time))
+                reason=ev.reason, detail=ev.detail, time=ev.time, vehicle=ev.vehicle))
 
     def _publish_state(self, k: int, t: float) -> None:
         world, pubs = self.world, self._pubs
@@ -414,16 +456,23 @@ class EcsSimNode(Node):
             # A graph query per sample and step cost about what sending it does; a reader
             # that matches is seen within READERS_REFRESH_S (in real time: at every step).
             self._read_at = now
-            self._read = [(topic, *self._samples[topic]) for topic in _SAMPLE_ORDER
-                          if self._samples[topic][0].get_subscription_count()]
-        values = {c.X_POSITION: world.x, c.Y_POSITION: world.y, c.ANGLE_POSITION: world.theta,
-                  c.ANGLE_POSITION_SPEC: world.theta, c.DISPLACEMENT: world.e, c.TIME: t}
+            self._read = [(base, i, *self._samples[name]) for name, base, i in
+                          self._sample_order if self._samples[name][0].get_subscription_count()]
+        v = world.vehicles
+        values = {c.X_POSITION: [p.x for p in v], c.Y_POSITION: [p.y for p in v],
+                  c.ANGLE_POSITION: [p.theta for p in v],
+                  c.ANGLE_POSITION_SPEC: [p.theta for p in v], c.DISPLACEMENT: [p.e for p in v],
+                  c.TIME: [t]}
         send, trace = self._send, self._trace
-        for topic, pub, msg in self._read:
+        if self.fleet:
+            send(pubs[c.FLEET_STATE], FleetState(
+                time=t, vehicle=list(self._vehicles), x=values[c.X_POSITION],
+                y=values[c.Y_POSITION], theta=values[c.ANGLE_POSITION], s=[p.s for p in v]))
+        for topic, i, pub, msg in self._read:
             if topic == c.CLOCK:
                 msg.clock.sec, msg.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
             else:
-                msg.data = float(values[topic])
+                msg.data = float(values[topic][i])
                 if trace is not None and topic == c.DISPLACEMENT:
                     trace.hold(latency_trace.SAMPLE, k, msg.data)
             send(pub, msg)

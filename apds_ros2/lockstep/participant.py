@@ -116,8 +116,11 @@ class LockstepParticipant:
                 Float64, c.TIME, self._on_time, qos_for(c.TIME), callback_group=callback_group))
 
     # --- wiring ---------------------------------------------------------------------------
-    def subscribe(self, msg_type: Any, topic: str, callback: Callable[[Any], None]) -> Subscription:
-        """Subscribe with the topic's QoS; in lockstep the callback is gated by the ticks."""
+    def subscribe(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
+                  qos: Any = None) -> Subscription:
+        """Subscribe with the topic's QoS (or ``qos``); in lockstep the callback is gated by the
+        ticks."""
+        qos = qos if qos is not None else qos_for(topic)
         if self.lockstep:
             self._gated[topic] = callback
             self._gated_order = sorted(self._gated)      # released in name order
@@ -137,10 +140,10 @@ class LockstepParticipant:
                     self._delivered[topic] += 1
                     callback(msg)
             sub = self._node.create_subscription(
-                msg_type, topic, buffered, qos_for(topic), callback_group=self._group)
+                msg_type, topic, buffered, qos, callback_group=self._group)
         else:
             sub = self._node.create_subscription(
-                msg_type, topic, callback, qos_for(topic), callback_group=self._group)
+                msg_type, topic, callback, qos, callback_group=self._group)
         self._subs.append(sub)
         return sub
 

@@ -31,6 +31,12 @@ from apds_ros2.qos import EVENT, STATE, qos_for
 WAIT_LOG_PERIOD_S = 5.0   # how often bring-up says it still waits for /algorithm
 
 
+def _status_topic(ds_name: str) -> str:
+    """The status topic of DS ``ds_name`` (ds: /apds/ds/state; agv2/ds: /agv2/apds/ds/state)."""
+    head = ds_name.rpartition('/')[0]
+    return f'/{head}{c.DS_STATE}' if head else c.DS_STATE
+
+
 class ApdsCoordinator(ManagerHooks):
     """The APDS's hooks of ``manager``: the active SS, the switch, checkpoints, lockstep."""
 
@@ -53,16 +59,22 @@ class ApdsCoordinator(ManagerHooks):
         self._wanted_now = False        # /algorithm came in the step being reacted to
         self._acked: dict[str, int] = {}
         self._events = m.create_publisher(SimEvent, c.APDS_EVENTS, EVENT)
-        self._ds_checkpoint: DeliveryStatus | None = None
         self._ss_checkpoints: dict[str, SchedulerState] = {}
-        m.create_subscription(DeliveryStatus, c.DS_STATE, self._keep_ds_checkpoint, STATE)
+        # Every DS the manager manages (a fleet has one per vehicle, agv2/ds): its latest
+        # status is its checkpoint, loaded into a restarted one.
+        self._ds_names = [n for n in m.names if n.rsplit('/', 1)[-1] == c.DS_NODE]
+        self._ds_checkpoints: dict[str, DeliveryStatus] = {}
+        for name in self._ds_names:
+            m.create_subscription(
+                DeliveryStatus, _status_topic(name),
+                lambda msg, name=name: self._ds_checkpoints.__setitem__(name, msg), STATE)
         for name in self._ss.values():
             m.create_subscription(
                 SchedulerState, c.under(name, c.SS_CHECKPOINT),
                 lambda msg, name=name: self._ss_checkpoints.__setitem__(name, msg), STATE)
-        self._ds_restore = (
-            m.create_client(SetDeliveryStatus, c.under(c.DS_NODE, c.DS_LOAD_CHECKPOINT),
-                            callback_group=group) if c.DS_NODE in m.names else None)
+        self._ds_restore = {
+            name: m.create_client(SetDeliveryStatus, c.under(name, c.DS_LOAD_CHECKPOINT),
+                                  callback_group=group) for name in self._ds_names}
         self._gate = LockstepParticipant(m, lockstep=self._lockstep, on_step=self._on_step,
                                          idle=self._idle)
         self._gate.subscribe(String, c.ALGORITHM, self._on_algorithm)
@@ -104,10 +116,9 @@ class ApdsCoordinator(ManagerHooks):
 
     async def after_configure(self, name: str) -> str:
         """Load the node's last checkpoint into its fresh replacement (inactive)."""
-        if (name == c.DS_NODE and self._ds_restore is not None
-                and self._ds_checkpoint is not None):
-            res = await self._m.call(self._ds_restore,
-                                     SetDeliveryStatus.Request(status=self._ds_checkpoint))
+        if name in self._ds_restore and name in self._ds_checkpoints:
+            res = await self._m.call(self._ds_restore[name], SetDeliveryStatus.Request(
+                status=self._ds_checkpoints[name]))
         elif name == self.active_ss and name in self._ss_checkpoints:
             res = await self._m.call(self._snapshots[name][1], SetSchedulerState.Request(
                 state=self._ss_checkpoints[name]))
@@ -118,9 +129,6 @@ class ApdsCoordinator(ManagerHooks):
                                        f'({res.message if res else "no answer"}); starting afresh')
             return 'checkpoint refused'
         return f'checkpoint: {res.message}'
-
-    def _keep_ds_checkpoint(self, msg: DeliveryStatus) -> None:
-        self._ds_checkpoint = msg
 
     # --- the algorithm switch ---------------------------------------------------------------
     def _on_algorithm(self, msg: String) -> None:

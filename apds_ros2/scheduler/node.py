@@ -34,10 +34,12 @@ from apds_ros2.messages import (
     package_to_msg,
     snapshot_from_msg,
     snapshot_to_msg,
+    vehicle_of,
 )
 from apds_ros2.node_support import declare, guarded
 from apds_ros2.package import Package, package_problem
-from apds_ros2.qos import STATE
+from apds_ros2.qos import STATE, fleet_reader
+from apds_ros2.scheduler.fleet import FleetSchedulerMachine
 from apds_ros2.scheduler.machine import DsView, SchedulerMachine, SsInputs
 
 CHECKPOINT = c.SS_CHECKPOINT    # SchedulerState, latched: the active SS's state, for recovery
@@ -54,7 +56,11 @@ class SchedulerNode(ApdsLifecycleNode):
         self._resend_after = declare(
             self, 'resend_after', 1.0, 's: select again a package dispatched this long ago '
             'that the DS, idle at the station, never took', low=0.0)
+        self._vehicles = declare(self, 'vehicles', 1, "a fleet's vehicles this SS dispatches "
+                                 'to (docs/fleet.md); 1: the course\'s one AGV', low=1)
         self._machine = self._new_machine()
+        self._fleet_available: dict[int, bool] = {}    # a fleet's, heard since the reaction
+        self._fleet_ds: dict[int, DsView] = {}
         # Inputs heard since the last reaction (None: none came).
         self._queue: list[Package] | None = None
         self._available: bool | None = None
@@ -70,6 +76,9 @@ class SchedulerNode(ApdsLifecycleNode):
         self.resent = 0                               # selections sent again (recovery)
 
     def _new_machine(self) -> SchedulerMachine:
+        if self._vehicles > 1:
+            return FleetSchedulerMachine(self.ALGORITHM, resend_after=self._resend_after,
+                                         vehicles=self._vehicles)
         return SchedulerMachine(self.ALGORITHM, resend_after=self._resend_after)
 
     @property
@@ -87,9 +96,17 @@ class SchedulerNode(ApdsLifecycleNode):
         self.service(GetSchedulerState, c.SS_GET_STATE, self._get_state)
         self.service(SetSchedulerState, c.SS_SET_STATE, self._set_state)
         gate = self.make_gate(self._on_step, idle=self._idle)
-        inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
-                  gate.subscribe(Availability, c.AVAILABLE, self._on_available),
-                  gate.subscribe(DeliveryStatus, c.DS_STATE, self._on_ds_status)]
+        if self._vehicles > 1:     # a fleet: N DSs on /apds/available, each its own status
+            inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
+                      gate.subscribe(Availability, c.AVAILABLE, self._on_available,
+                                     fleet_reader(c.AVAILABLE, self._vehicles))]
+            inputs += [gate.subscribe(DeliveryStatus, c.for_vehicle(c.DS_STATE, k),
+                                      lambda msg, k=k: self._on_fleet_ds(k, msg))
+                       for k in range(1, self._vehicles + 1)]
+        else:
+            inputs = [gate.subscribe(PackageQueue, c.REQUEST, self._on_queue),
+                      gate.subscribe(Availability, c.AVAILABLE, self._on_available),
+                      gate.subscribe(DeliveryStatus, c.DS_STATE, self._on_ds_status)]
         if self._lockstep:
             # The manager switches SS nodes between steps: it waits for our word that we are
             # done with the step in which /algorithm changed.
@@ -100,6 +117,7 @@ class SchedulerNode(ApdsLifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._queue, self._available = None, None
+        self._fleet_available = {}
         self._machine.activated()
         self.get_logger().info(
             f'active: {self.ALGORITHM} with {self._machine.pending} waiting, '
@@ -111,10 +129,12 @@ class SchedulerNode(ApdsLifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # Inputs received since the last reaction (real time: no tick came before the switch)
         # go into the machine unreacted to, so the snapshot handed over carries them.
-        if self._queue is not None or self._available is not None:
+        if self._queue is not None or self._available is not None or self._fleet_available:
             self._machine.observe(SsInputs(t=self._last_t, queue=self._queue,
-                                           available=self._available))
-            self._queue, self._available = None, None
+                                           available=self._available,
+                                           fleet_available=tuple(
+                                               sorted(self._fleet_available.items()))))
+            self._queue, self._available, self._fleet_available = None, None, {}
         self.get_logger().info(f'inactive: {self._machine.pending} waiting handed over')
         return super().on_deactivate(state)
 
@@ -152,8 +172,20 @@ class SchedulerNode(ApdsLifecycleNode):
         self._queue = [p for p in packages if package_problem(p) is None] if bad else packages
 
     def _on_available(self, msg: Availability) -> None:
-        if self.active:
+        if not self.active:
+            return
+        if self._vehicles > 1:
+            vehicle = vehicle_of(msg.vehicle)
+            if vehicle > self._vehicles:
+                self.get_logger().error(f'ignored availability of unknown vehicle {vehicle} '
+                                        f'(vehicles: 1..{self._vehicles})')
+                return
+            self._fleet_available[vehicle] = bool(msg.available)
+        else:
             self._available = bool(msg.available)
+
+    def _on_fleet_ds(self, vehicle: int, msg: DeliveryStatus) -> None:
+        self._fleet_ds[vehicle] = ds_view_from_msg(msg)
 
     def _on_ds_status(self, msg: DeliveryStatus) -> None:
         self._ds = ds_view_from_msg(msg)
@@ -181,8 +213,11 @@ class SchedulerNode(ApdsLifecycleNode):
         if not self.active:
             return
         inp = SsInputs(t=t, queue=self._queue, available=self._available, ds=self._ds,
-                       seen=self._seen)
+                       seen=self._seen,
+                       fleet_available=tuple(sorted(self._fleet_available.items())),
+                       fleet_ds=tuple(sorted(self._fleet_ds.items())))
         self._queue, self._available, self._ds, self._seen = None, None, None, None
+        self._fleet_available, self._fleet_ds = {}, {}
         out = self._machine.react(inp)
         log = self.get_logger()
         if out.assumed_available:
@@ -193,7 +228,7 @@ class SchedulerNode(ApdsLifecycleNode):
             return
         if out.resent is not None:
             self.resent += 1
-            self._select(out.resent, t, out.pending)
+            self._select(out.resent, t, out.pending, out.resent_to)
             log.warning(f'package {out.resent.id} was selected but the DS, idle at the '
                         f'station, never took it: selected again at t={t:.1f} s')
         for p in out.arrived:
@@ -201,16 +236,17 @@ class SchedulerNode(ApdsLifecycleNode):
                      f'(house {p.house_number}, deadline {p.deadline:g} s)')
         for pid in out.withdrawn:
             log.warning(f'package {pid} left the ECS queue before selection')
-        if out.selected is not None:
-            p = out.selected
-            self._select(p, t, out.pending)
+        for vehicle, p in out.selections or ((0, out.selected),) if out.selected else ():
+            self._select(p, t, out.pending, vehicle)
             log.info(f'selected package {p.id} for house {p.house_number} '
-                     f'at t={t:.1f} s ({out.pending} waiting)')
+                     + (f'on vehicle {vehicle} ' if vehicle else '')
+                     + f'at t={t:.1f} s ({out.pending} waiting)')
         self._checkpoint(force=bool(out.arrived or out.withdrawn))
 
-    def _select(self, p: Package, t: float, pending: int) -> None:
+    def _select(self, p: Package, t: float, pending: int, vehicle: int = 0) -> None:
         self._gate.publish(self._pubs[c.SELECTED], Selection(
-            package=package_to_msg(p), algorithm=self.ALGORITHM, pending=pending, time=t))
+            package=package_to_msg(p), algorithm=self.ALGORITHM, pending=pending, time=t,
+            vehicle=vehicle))
 
     def _checkpoint(self, force: bool = False) -> None:
         """Publish the state on ~/checkpoint if it changed (active node only)."""

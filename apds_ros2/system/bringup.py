@@ -143,6 +143,8 @@ class ApdsSystem:
     def _make(self, spec: d.NodeSpec, values: dict[str, Any],
               extra: dict[str, Any] | None = None) -> Node:
         common = {'context': self.context} if self.context is not None else {}
+        if spec.vehicle:
+            common['namespace'] = spec.namespace
         return spec.node_class()(parameter_overrides=_params(values), **common, **(extra or {}))
 
     @property
@@ -212,7 +214,7 @@ class ApdsSystem:
         manager manages) by a fresh one of its kind, with the old one's parameters, spun by
         this executor. The manager then configures it, loads its checkpoint and activates it.
         Late in a run this needs ``enable_late_joiners`` (docs/reliability.md)."""
-        if name not in d.MANAGED_NAMES:
+        if name not in d.managed_names(d.vehicle_count(self.options)):
             return False
         spec = d.node(name)
         old = getattr(self, spec.attribute)

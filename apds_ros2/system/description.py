@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import importlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from apds_ros2 import constants as c
 
 PACKAGE = 'apds_ros2'
+MAX_VEHICLES = 32             # ecs/world.py's bound (the road holds fewer: fleet/traffic.py)
 RESPAWN_JOIN_SETTLE_S = 0.5    # a respawned node's join_settle (docs/reliability.md)
 RESPAWN_EXTERNAL = 'external'  # the manager's respawn mode when a supervisor restarts nodes
 PARAMETER_FILES = ('apds.yaml', 'ecs_sim.yaml', 'apds_recorder.yaml',   # in config/
@@ -35,6 +36,17 @@ class NodeSpec:
     class_name: str     # its node class, in ``module``
     attribute: str      # ApdsSystem's attribute holding it
     managed: bool       # the lifecycle manager manages it: it may be killed and respawned
+    vehicle: int = 0    # a fleet vehicle's node (in namespace /agv<k>); 0: not one
+
+    @property
+    def namespace(self) -> str:
+        """Its ROS namespace: a fleet vehicle's, else none."""
+        return c.vehicle_namespace(self.vehicle) if self.vehicle else ''
+
+    @property
+    def full_name(self) -> str:
+        """The name the manager, the barrier and ``node`` know it by (agv2/ds)."""
+        return c.vehicle_node(self.name, self.vehicle)
 
     def node_class(self) -> type:
         """The node class, imported now (importing it imports rclpy)."""
@@ -71,17 +83,63 @@ LIVE_VIEW = NodeSpec(c.LIVE_VIEW_NODE, 'apds_live_view', 'apds_ros2.live.node', 
 OPTIONAL: tuple[NodeSpec, ...] = (LIVE_VIEW,)
 
 
+VEHICLE_NODES: tuple[NodeSpec, ...] = (AGV, DS)     # a fleet has one of each per vehicle
+
+
+def for_vehicle(spec: NodeSpec, k: int) -> NodeSpec:
+    """Vehicle ``k``'s copy of a per-vehicle node (``VEHICLE_NODES``)."""
+    return replace(spec, vehicle=k, attribute=f'{spec.attribute}{k}')
+
+
+def fleet_nodes(vehicles: int) -> tuple[NodeSpec, ...]:
+    """``NODES`` for ``vehicles`` vehicles, in bring-up order: one vehicle is ``NODES`` as
+    they are (the course's names, no namespace); a fleet has every vehicle's AGV where the AGV
+    is and every vehicle's DS where the DS is (docs/fleet.md)."""
+    if vehicles <= 1:
+        return NODES
+    out: list[NodeSpec] = []
+    for spec in NODES:
+        if spec in VEHICLE_NODES:
+            out += [for_vehicle(spec, k) for k in range(1, vehicles + 1)]
+        else:
+            out.append(spec)
+    return tuple(out)
+
+
+def vehicle_count(options: SystemOptions) -> int:
+    """How many vehicles a run with ``options`` has: its ``vehicles``, or its scenario's."""
+    if options.vehicles:
+        return options.vehicles
+    from apds_ros2.ecs.scenario import find_scenario, load_scenario
+    return load_scenario(find_scenario(options.scenario)).vehicles
+
+
 def nodes(options: SystemOptions) -> tuple[NodeSpec, ...]:
     """The nodes of a run with ``options``, in bring-up order: the recorder first when the
-    run is recorded, then ``NODES``."""
-    return ((RECORDER,) if options.record else ()) + NODES
+    run is recorded, then ``NODES`` (a fleet's: ``fleet_nodes``)."""
+    return ((RECORDER,) if options.record else ()) + fleet_nodes(vehicle_count(options))
+
+
+def managed_names(vehicles: int) -> tuple[str, ...]:
+    """The names the manager manages, in bring-up order, for ``vehicles`` vehicles."""
+    return tuple(n.full_name for n in fleet_nodes(vehicles) if n.managed)
+
+
+def lockstep_members(vehicles: int) -> tuple[str, ...]:
+    """The lockstep barrier's members for ``vehicles`` vehicles: every node but the sim."""
+    return tuple(n.full_name for n in fleet_nodes(vehicles) if n is not SIM)
 
 
 def node(name: str) -> NodeSpec:
-    """The node called ``name``."""
+    """The node called ``name`` (a fleet vehicle's: agv2/ds)."""
     for spec in (*NODES, RECORDER, *OPTIONAL):
         if spec.name == name:
             return spec
+    head, _, base = name.partition('/')
+    if base and head.startswith(c.VEHICLE_NAMESPACE) and head[len(c.VEHICLE_NAMESPACE):].isdigit():
+        for spec in VEHICLE_NODES:
+            if spec.name == base:
+                return for_vehicle(spec, int(head[len(c.VEHICLE_NAMESPACE):]))
     raise KeyError(f'no node {name!r} in the system; nodes: {NAMES}')
 
 
@@ -114,6 +172,7 @@ class SystemOptions:
     foxglove_host: str = ''            # '' = config/apds_live_view.yaml's
     foxglove_port: int = -1            # -1 = config/apds_live_view.yaml's; 0 = any free
     record: str = ''                   # the bag folder to record the run into; '' = none
+    vehicles: int = 0                  # 0 = the scenario's (1 unless it says: docs/fleet.md)
 
     def __post_init__(self) -> None:
         if self.mode not in c.MODES:
@@ -124,6 +183,8 @@ class SystemOptions:
             raise ValueError(f'executor must be one of {c.EXECUTORS}')
         if self.foxglove and self.lockstep:
             raise ValueError('foxglove: the live view needs a realtime run')
+        if not (isinstance(self.vehicles, int) and 0 <= self.vehicles <= MAX_VEHICLES):
+            raise ValueError(f'vehicles must be an integer from 1 to {MAX_VEHICLES}')
 
     @property
     def lockstep(self) -> bool:
@@ -154,14 +215,15 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
     ``external_respawn``: a supervisor restarts lost nodes, the manager waits for them;
     ``extra_participants``: lockstep members beyond the APDS nodes (a supervisor timing kills).
     """
+    n = vehicle_count(options)
     if spec is SIM:
         values: dict[str, Any] = {
             'mode': options.mode, 'real_time_factor': float(options.real_time_factor),
             'scenario_file': options.scenario, 'algorithm': options.algorithm,
             'results_file': options.results_file if results_file is None else results_file,
-            **options.sim_overrides}
+            **({'vehicles': n} if n > 1 else {}), **options.sim_overrides}
         if options.lockstep:
-            members = values.get('lockstep_participants', LOCKSTEP_MEMBERS)
+            members = values.get('lockstep_participants', lockstep_members(n))
             values['lockstep_participants'] = [*members, *extra_participants]
         return values
     if spec is RECORDER:
@@ -170,12 +232,18 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
         return {**({'host': options.foxglove_host} if options.foxglove_host else {}),
                 **({'port': options.foxglove_port} if options.foxglove_port >= 0 else {})}
     values = {'lockstep': options.lockstep}
-    if spec is AGV:
+    if spec.vehicle:
+        values.update({'vehicle': spec.vehicle, 'vehicles': n})
+    if spec.name == AGV.name:
         values.update(options.agv_overrides)
-    if spec is DS:
+    if spec.name == DS.name:
         values.update(options.ds_overrides)
+        if spec.vehicle:       # a fleet drives one way round, whatever one AGV would choose
+            values['direction_rule'] = 'one_way'
+    if spec in (SS_FCFS, SS_EDF) and n > 1:
+        values['vehicles'] = n
     if spec is MANAGER:
-        values['node_names'] = list(MANAGED_NAMES)
+        values['node_names'] = list(managed_names(n))
         values.update(options.manager_overrides)
         if external_respawn:
             values.setdefault('respawn', RESPAWN_EXTERNAL)

@@ -20,6 +20,7 @@ from apds_ros2.tools.options import (
     add_foxglove,
     add_node_options,
     add_scenario,
+    add_vehicles,
     agv_overrides,
     check_foxglove,
     check_simulator,
@@ -62,8 +63,10 @@ def _progress_line(label: str, sink: list[str] | None = None) -> Callable:
             return
         done = sum(p.dropped_off is not None for p in world.packages.values())
         total = max(len(world.packages), world.expected_scenario_requests)
+        agv, ds = (getattr(system, name, None) for name in ('agv', 'ds'))
         text = (f'[{label}] t={world.time:7.1f} s  delivered {done}/{total}'
-                f'  AGV {system.agv.mode:<11} DS {system.ds.phase}')
+                + (f'  AGV {agv.mode:<11} DS {ds.phase}' if agv is not None and ds is not None
+                   else f'  {world.count} vehicles'))
         if text == last['text']:
             return
         last['text'] = text
@@ -84,6 +87,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--rtf', type=positive, default=c.COURSE_REAL_TIME_FACTOR,
                    help='real-time factor in realtime mode (course: 2.0)')
     add_node_options(p)
+    add_vehicles(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the random "Add to Q" requests')
     add_foxglove(p)
 
@@ -100,7 +104,7 @@ def run_options(args: argparse.Namespace, algorithm: str, results_file: str = ''
                          algorithm=algorithm, results_file=results_file,
                          executor=args.executor, agv_overrides=agv_overrides(args),
                          ds_overrides=ds_overrides(args), sim_overrides={'seed': args.seed},
-                         **foxglove_options(args))
+                         vehicles=args.vehicles, **foxglove_options(args))
     if check:
         check_simulator(d.parameters(d.SIM, options), {'results_file': results_option})
     return options

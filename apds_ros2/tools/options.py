@@ -25,6 +25,7 @@ from apds_ros2.agv.machine import TURN_CLOCKS
 from apds_ros2.delivery.machine import DIRECTION_RULES
 from apds_ros2.ecs.config import ConfigError, scenario_path, shipped_scenarios
 from apds_ros2.ecs.scenario import ScenarioError
+from apds_ros2.ecs.world import MAX_VEHICLES
 
 USAGE_ERROR = 2                # a command's exit status for a refused command line
 
@@ -162,6 +163,13 @@ def add_scenario(p: argparse.ArgumentParser, default: str = '',
                         f'YAML file (docs/simulator.md); default: {default_is}')
 
 
+def add_vehicles(p: argparse.ArgumentParser) -> None:
+    """--vehicles, the same for every command that runs the system (docs/fleet.md)."""
+    p.add_argument('--vehicles', type=at_least(1, MAX_VEHICLES), default=0,
+                   help='AGVs on the road (default: the scenario\'s, 1 unless it says: the '
+                        'course\'s one AGV); 2 or more: a fleet, docs/fleet.md')
+
+
 def add_executor(p: argparse.ArgumentParser) -> None:
     p.add_argument('--executor', choices=c.EXECUTORS, default=c.EVENTS_EXECUTOR,
                    help="rclpy executor spinning the nodes: 'events' (default: "
@@ -250,20 +258,21 @@ def agv_overrides(args: argparse.Namespace) -> dict[str, Any]:
 # The simulator's parameters the commands set from an option (ecs/config.py PARAMETERS).
 PARAMETER_OPTIONS = {'real_time_factor': '--rtf', 'scenario_file': '--scenario',
                      'results_file': '--results', 'algorithm': '--algorithm', 'mode': '--mode',
-                     'seed': '--seed'}
+                     'seed': '--seed', 'vehicles': '--vehicles'}
 
 
 def check_simulator(overrides: dict[str, Any], options: dict[str, str] | None = None) -> None:
-    """What the simulator node would refuse at its start (its parameters, the track and the
-    scenario), refused now, before anything starts, naming the option that set it
-    (``options``: parameter -> option, over PARAMETER_OPTIONS)."""
+    """What the simulator node would refuse at its start (its parameters, the track, the
+    scenario and a fleet's start poses), refused now, before anything starts, naming the
+    option that set it (``options``: parameter -> option, over PARAMETER_OPTIONS)."""
     from apds_ros2.ecs.config import PARAMETERS, checked_config
-    from apds_ros2.ecs.scenario import load_inputs
+    from apds_ros2.ecs.scenario import load_inputs, vehicle_poses, with_vehicles
     names = {**PARAMETER_OPTIONS, **(options or {})}
     values = {name: default for name, default, _ in PARAMETERS}
     values.update(overrides)
     try:
-        load_inputs(checked_config(values))
+        cfg = checked_config(values)
+        track, scenario = load_inputs(cfg)
     except ScenarioError as exc:
         raise CommandLineError(f'{names["scenario_file"]}: {exc}') from exc
     except ConfigError as exc:
@@ -272,3 +281,9 @@ def check_simulator(overrides: dict[str, Any], options: dict[str, str] | None = 
             if text.startswith(f"parameter '{name}': "):
                 raise CommandLineError(f'{option}: {text.split(": ", 1)[1]}') from exc
         raise
+    try:
+        vehicle_poses(with_vehicles(scenario, cfg.vehicles), track,
+                      safety_distance=cfg.safety_distance)
+    except ScenarioError as exc:
+        option = names['vehicles'] if cfg.vehicles else names['scenario_file']
+        raise CommandLineError(f'{option}: {exc}') from exc
