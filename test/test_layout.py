@@ -22,12 +22,13 @@ PURE = ('package.py', 'algorithm.py', 'agv/machine.py', 'agv/tracker.py', 'agv/c
         'ecs/world.py', 'ecs/scenario.py', 'track', 'system/composition.py',
         'system/offline.py', 'analysis/service.py', 'analysis/optimal.py',
         'grade/cases.py', 'grade/judging.py', 'grade/report.py', 'live/scene.py',
-        'live/records.py', 'live/layout.py', 'replay')
+        'live/records.py', 'live/layout.py', 'replay', 'fleet', 'scheduler/fleet.py',
+        'analysis/fleet_optimum.py', 'ecs/vehicle.py', 'ecs/records.py', 'ecs/fleet_judge.py')
 # Who may import whom, by first folder under apds_ros2/ (a module at the root is its own
 # name; 'folder.module' allows one module of a folder). A folder not named here may import
 # the shared modules only.
 SHARED = {'constants', 'qos', 'package', 'messages', 'node_support', 'lifecycle_node',
-          'algorithm', 'lockstep', 'track', 'latency_trace'}
+          'algorithm', 'lockstep', 'track', 'latency_trace', 'fleet'}
 MAY_IMPORT = {
     'agv': SHARED,
     'scheduler': SHARED | {'delivery.machine'},   # the SS reads the DS's phase (recovery)
@@ -36,6 +37,7 @@ MAY_IMPORT = {
     'ecs': SHARED,
     'lockstep': {'constants', 'qos'},
     'track': {'constants'},
+    'fleet': {'constants', 'track'},   # the fleet's traffic rule: pure, read by AGV, DS, ECS
     'shim': SHARED | {'ecs'},
     'bridge': SHARED | {'ecs', 'shim', 'tools'},
     'analysis': SHARED | {'agv', 'scheduler', 'delivery', 'ecs', 'system'},

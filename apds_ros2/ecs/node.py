@@ -92,9 +92,7 @@ class EcsSimNode(Node):
                              **({'pose': scenario.start} if poses is None else {
                                  'poses': poses, 'safety_distance': cfg.safety_distance,
                                  'stall_after': cfg.stall_after}))
-        # A fleet (docs/fleet.md): vehicle k's samples and velocities under /agv<k>; /pickup
-        # and /delivered shared, naming the vehicle, applied in vehicle order at the step.
-        self.fleet = poses is not None
+        self.fleet = poses is not None   # docs/fleet.md: vehicle k's topics under /agv<k>
         self._vehicles = range(1, self.world.count + 1) if self.fleet else range(0)
         self._reports: list[tuple[int, int, int, Any]] = []   # (kind, vehicle, n, msg)
         self.runner = ScenarioRunner(scenario, self.world)
@@ -111,8 +109,7 @@ class EcsSimNode(Node):
         self._pending_adds: list[PackageRequest] = []
         self._lockstep = cfg.mode == c.LOCKSTEP
 
-        # (the published name, the course's name, the vehicle's index) of every sample, in the
-        # order sent each step
+        # (published name, course name, vehicle index) of every sample, in the order sent
         self._sample_order = [(topic, topic, 0) for topic in _SAMPLE_ORDER] if not self.fleet \
             else [(c.for_vehicle(topic, k), topic, k - 1) for k in self._vehicles
                   for topic in _SAMPLE_ORDER[:5]] + [(t, t, 0) for t in _SAMPLE_ORDER[5:]]

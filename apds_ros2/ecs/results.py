@@ -12,8 +12,10 @@ import math
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
+from apds_ros2.ecs.records import REFUSED
+
 if TYPE_CHECKING:
-    from apds_ros2.ecs.world import PackageRecord
+    from apds_ros2.ecs.world import PackageRecord, World
 
 RESULTS_DECIMALS = 6
 
@@ -55,3 +57,32 @@ def rounded(value: Any, decimals: int = RESULTS_DECIMALS) -> Any:
 def results_json(results: dict[str, Any]) -> str:
     """The results as stable text: the same run gives the same bytes."""
     return json.dumps(rounded(results), sort_keys=True, indent=1) + '\n'
+
+def world_record(world: World) -> dict[str, Any]:
+    """Everything a World's judge recorded, as the results file holds it (docs/simulator.md;
+    a fleet's additions: docs/fleet.md)."""
+    packages = list(world.packages.values())
+    out = {
+        **metrics(packages),
+        'complete': world.complete,
+        'time': world.time,
+        'algorithm': world.algorithm,
+        'packages': [p.as_dict() for p in packages],
+        'displacement': world.v1.judge.as_dict(),
+        'lost': world.lost,
+        'turn_arounds': sum(v.judge.turn_arounds for v in world.vehicles),
+        'refusals': sum(e.kind == REFUSED for e in world.events),
+        'events': [e.as_dict() for e in world.events],
+        'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
+        'trace': [list(row) for row in world.v1.trace],
+    }
+    if world.fleet is not None:
+        out.update(world.fleet.as_dict())
+        out['vehicles'] = [{
+            'vehicle': v.number, 'start': list(start), 'displacement': v.judge.as_dict(),
+            'lost': v.judge.lost, 'turn_arounds': v.judge.turn_arounds,
+            'delivered': sum(p.vehicle == v.number and p.dropped_off is not None
+                             for p in packages),
+            'trace': [list(row) for row in v.trace]}
+            for v, start in zip(world.vehicles, world.starts, strict=True)]
+    return out

@@ -40,3 +40,28 @@ class Vehicle:
     @property
     def pose(self) -> tuple[float, float, float]:
         return self.x, self.y, self.theta
+
+
+class FirstVehicle:
+    """Vehicle 1's state read and written as the World's own (world.x, world.carried, ...):
+    the one-vehicle world as its readers have always known it."""
+
+    vehicles: list[Vehicle]
+
+    @property
+    def v1(self) -> Vehicle:
+        return self.vehicles[0]
+
+    x = property(lambda self: self.v1.x, lambda self, value: setattr(self.v1, 'x', value))
+    y = property(lambda self: self.v1.y, lambda self, value: setattr(self.v1, 'y', value))
+    theta = property(lambda self: self.v1.theta,
+                     lambda self, value: setattr(self.v1, 'theta', value))
+    vx = property(lambda self: self.v1.vx, lambda self, value: setattr(self.v1, 'vx', value))
+    vy = property(lambda self: self.v1.vy, lambda self, value: setattr(self.v1, 'vy', value))
+    omega = property(lambda self: self.v1.omega,
+                     lambda self, value: setattr(self.v1, 'omega', value))
+    e = property(lambda self: self.v1.e, lambda self, value: setattr(self.v1, 'e', value))
+    carried = property(lambda self: self.v1.carried,
+                       lambda self, value: setattr(self.v1, 'carried', value))
+    judge = property(lambda self: self.v1.judge)
+    trace = property(lambda self: self.v1.trace)

@@ -15,10 +15,8 @@ is also importable from here, as the runners and analysis do.)
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from apds_ros2 import constants as c
@@ -28,134 +26,54 @@ from apds_ros2.ecs.fleet_judge import (
     FleetJudge,
 )
 from apds_ros2.ecs.judge import BACK_ON_TRACK, LOST, OFF_TRACK, Judge, reach_limit  # noqa: F401
-from apds_ros2.ecs.results import metrics, results_json, rounded  # noqa: F401 (re-exported)
-from apds_ros2.ecs.vehicle import Vehicle
+from apds_ros2.ecs.records import (  # noqa: F401 (re-exported: the World's vocabulary)
+    ALGORITHM,
+    ARRIVED,
+    DELIVERED,
+    FROM_BUTTON,
+    FROM_SCENARIO,
+    FROM_SERVICE,
+    FROM_TOPIC,
+    LOCKSTEP_DROPPED,
+    MAX_DELIVERY_TIME_S,
+    MAX_QUEUE,
+    MAX_SPEED_FTPS,
+    MAX_TIME_S,
+    MAX_TURN_RATE_RADPS,
+    MAX_VEHICLES,
+    PICKED_UP,
+    REFUSED,
+    SAFETY,
+    STALL,
+    STALLED,
+    Decision,
+    Event,
+    PackageRecord,
+    _finite,
+    _ft,
+    _show,
+)
+from apds_ros2.ecs.results import (  # noqa: F401 (re-exported)
+    metrics,
+    results_json,
+    rounded,
+    world_record,
+)
+from apds_ros2.ecs.vehicle import FirstVehicle, Vehicle
 from apds_ros2.package import Package
 from apds_ros2.track.geometry import Track
 
 if TYPE_CHECKING:
     from apds_ros2.ecs.random_requests import RandomRequests
 
-# Event kinds (the node maps them onto apds_interfaces/SimEvent.KIND_*); OFF_TRACK,
-# BACK_ON_TRACK and LOST are the judge's (judge.py).
-ARRIVED = 'arrived'
-PICKED_UP = 'picked_up'
-DELIVERED = 'delivered'
-REFUSED = 'refused'
-ALGORITHM = 'algorithm'
-LOCKSTEP_DROPPED = 'lockstep_dropped'   # a lockstep member was dropped (node-level)
-# A fleet's (fleet_judge.py): two vehicles closer than the safety distance; no progress.
-SAFETY = 'safety_violation'
-STALL = 'stall'
-STALLED = 'stalled'                     # end.reason of a run the judge found stalled
-
-# Where a package came from (PackageRecord.source).
-FROM_SCENARIO = 'scenario'
-FROM_TOPIC = 'topic'
-FROM_SERVICE = 'service'
-FROM_BUTTON = 'button'
-
 DEFAULT_SUBSTEPS = 10
 DEFAULT_OFF_TRACK_LIMIT_FT = 2 * c.EPSILON_2_FT
 STILL_TOLERANCE_S = 1e-6
 
-# Bounds on inputs (docs/reliability.md): beyond them a value is a mistake, not a workload, and
-# refusing it keeps every number of the world finite and every run able to end.
-MAX_TIME_S = 1e7                 # s (~116 days): the latest deadline or scenario time
-MAX_DELIVERY_TIME_S = 3600.0     # s: the longest stop at a house
-MAX_QUEUE = 10_000               # packages requested and not yet delivered
-MAX_SPEED_FTPS = 1e5             # |vx|, |vy|: ~3000 times the spec's 30 ft/s
-MAX_VEHICLES = 32                # a fleet's largest (the road holds fewer: fleet/traffic.py)
-MAX_TURN_RATE_RADPS = 1e3        # |omega|: ~5000 times the spec's pi/16 rad/s
 _VELOCITY_LIMITS = {'vx': MAX_SPEED_FTPS, 'vy': MAX_SPEED_FTPS, 'omega': MAX_TURN_RATE_RADPS}
 
 
-@dataclass(frozen=True)
-class Decision:
-    """The answer of a rule: accepted, or refused with a reason a person can act on."""
-
-    accepted: bool
-    reason: str = ''
-    package_id: int = 0
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something the world decided or observed, at a simulation time."""
-
-    time: float
-    kind: str
-    package_id: int = 0
-    topic: str = ''
-    reason: str = ''
-    detail: str = ''
-    vehicle: int = 0          # a fleet's vehicle it concerns (0: none, or a one-vehicle world)
-
-    def as_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        if not self.vehicle:          # a one-vehicle world's events read as they always did
-            del out['vehicle']
-        return out
-
-
-@dataclass
-class PackageRecord:
-    """The simulator's record of one package: the request and what became of it."""
-
-    id: int
-    house: int
-    location_x: float
-    location_y: float
-    delivery_time: float
-    deadline: float
-    arrival: float
-    source: str = FROM_TOPIC
-    picked_up: float | None = None
-    dropped_off: float | None = None
-    algorithm: str | None = None        # the algorithm in force when it was picked up
-    vehicle: int | None = None          # a fleet's vehicle that picked it up (None: the AGV)
-
-    @property
-    def lateness(self) -> float | None:
-        """Drop-off minus deadline (negative: early); None while not delivered."""
-        return None if self.dropped_off is None else self.dropped_off - self.deadline
-
-    def as_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        out['lateness'] = self.lateness
-        if self.vehicle is None:          # a one-vehicle world's records read as they did
-            del out['vehicle']
-        return out
-
-    def as_package(self) -> Package:
-        """The package as the APDS sees it in the queue (/request)."""
-        return Package(id=self.id, house_number=self.house, location_x=self.location_x,
-                       location_y=self.location_y, delivery_time=self.delivery_time,
-                       deadline=self.deadline, arrival_time=self.arrival)
-
-
-def _finite(*values: float) -> bool:
-    try:
-        return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
-    except OverflowError:            # an int too large for a float
-        return False
-
-
-def _show(value: Any, limit: int = 40) -> str:
-    """A value for a refusal reason, never too long and never failing (huge ints)."""
-    try:
-        text = repr(value)
-    except ValueError:
-        text = f'<{type(value).__name__} too large to print>'
-    return text if len(text) <= limit else text[:limit - 3] + '...'
-
-
-def _ft(distance: float) -> str:
-    """A distance for a refusal reason: one decimal, or 3 significant digits if absurd."""
-    return f'{distance:.1f}' if distance < 1e6 else f'{distance:.3g}'
-
-
-class World:
+class World(FirstVehicle):
     """The simulated world of one run; see the module docstring.
 
     ``pose``: vehicle 1's start (default: the pickup station); ``poses``: every vehicle's, for
@@ -217,25 +135,6 @@ class World:
         # may be as far off the track as the larger of that and the half-width.
         self._house_off = {h: math.hypot(p.x - p.stop_x, p.y - p.stop_y)
                            for h, p in track.houses.items()}
-
-    # --- vehicle 1, as the one-vehicle world and its readers know it ------------------------
-    @property
-    def v1(self) -> Vehicle:
-        return self.vehicles[0]
-
-    x = property(lambda self: self.v1.x, lambda self, value: setattr(self.v1, 'x', value))
-    y = property(lambda self: self.v1.y, lambda self, value: setattr(self.v1, 'y', value))
-    theta = property(lambda self: self.v1.theta,
-                     lambda self, value: setattr(self.v1, 'theta', value))
-    vx = property(lambda self: self.v1.vx, lambda self, value: setattr(self.v1, 'vx', value))
-    vy = property(lambda self: self.v1.vy, lambda self, value: setattr(self.v1, 'vy', value))
-    omega = property(lambda self: self.v1.omega,
-                     lambda self, value: setattr(self.v1, 'omega', value))
-    e = property(lambda self: self.v1.e, lambda self, value: setattr(self.v1, 'e', value))
-    carried = property(lambda self: self.v1.carried,
-                       lambda self, value: setattr(self.v1, 'carried', value))
-    judge = property(lambda self: self.v1.judge)
-    trace = property(lambda self: self.v1.trace)
 
     # --- state ---------------------------------------------------------------------------
     @property
@@ -596,29 +495,5 @@ class World:
     # --- the judge -------------------------------------------------------------------------
     def results(self) -> dict[str, Any]:
         """Everything the judge recorded (format in docs/simulator.md; a fleet's additions in
-        docs/fleet.md)."""
-        packages = list(self.packages.values())
-        out = {
-            **metrics(packages),
-            'complete': self.complete,
-            'time': self.time,
-            'algorithm': self.algorithm,
-            'packages': [p.as_dict() for p in packages],
-            'displacement': self.v1.judge.as_dict(),
-            'lost': self.lost,
-            'turn_arounds': sum(v.judge.turn_arounds for v in self.vehicles),
-            'refusals': sum(e.kind == REFUSED for e in self.events),
-            'events': [e.as_dict() for e in self.events],
-            'trace_columns': ['t', 'x', 'y', 'theta', 'e'],
-            'trace': [list(row) for row in self.v1.trace],
-        }
-        if self.fleet is not None:
-            out.update(self.fleet.as_dict())
-            out['vehicles'] = [{
-                'vehicle': v.number, 'start': list(start), 'displacement': v.judge.as_dict(),
-                'lost': v.judge.lost, 'turn_arounds': v.judge.turn_arounds,
-                'delivered': sum(p.vehicle == v.number and p.dropped_off is not None
-                                 for p in packages),
-                'trace': [list(row) for row in v.trace]}
-                for v, start in zip(self.vehicles, self.starts, strict=True)]
-        return out
+        docs/fleet.md): ``results.world_record``."""
+        return world_record(self)

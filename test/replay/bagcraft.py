@@ -104,7 +104,8 @@ def recording_of(record: dict[str, Any], algorithm: str,
     for e in record['events']:
         rec.add(c.EVENTS, tp.SIM_EVENT, round(e['time'] * 1e9), make(
             tp.SIM_EVENT, kind=KINDS[e['kind']], package_id=e['package_id'], topic=e['topic'],
-            reason=e['reason'], detail=e['detail'], time=e['time']))
+            reason=e['reason'], detail=e['detail'], time=e['time'],
+            vehicle=e.get('vehicle', 0)))
     end = record['end'] or {'reason': 'stopped', 'time': record['time']}
     rec.add(c.RESULTS, tp.RUN_RESULTS, ns[-1], make(
         tp.RUN_RESULTS, time=record['time'], reason=end['reason'],

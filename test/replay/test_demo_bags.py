@@ -57,3 +57,15 @@ def test_a_real_bag_cut_mid_file_is_refused(demo, tmp_path, capsys):
     assert status == 2 and err.count('\n') == 1
     assert f'{bag}: the MCAP file {mcap.name} is truncated or damaged' in err
     assert not (tmp_path / 'r').exists()
+
+
+def test_the_one_vehicle_demo_is_the_bytes_of_before_the_fleet(demo):
+    """Issue 16: the fleet changed nothing of one vehicle: the lockstep simulator's records
+    are the bytes the composition gave before the fleet existed (test/data)."""
+    import hashlib
+    import json
+    golden = json.loads((Path(__file__).parents[1] / 'data' / 'one_vehicle_golden.json')
+                        .read_text())['offline']
+    for alg in ('FCFS', 'EDF'):
+        digest = hashlib.sha256((demo / f'sim-{alg}.json').read_bytes()).hexdigest()
+        assert digest == golden[f'two_in_turn/{alg}'], f'sim-{alg}.json changed'

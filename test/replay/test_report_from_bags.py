@@ -165,7 +165,8 @@ def _event(rec: Recording, kind: str, **changes: object) -> None:
     e = {**events[i], **changes}
     rec.messages[c.EVENTS][i] = (stamp, serialize(make(
         tp.SIM_EVENT, kind=bagcraft.KINDS[e['kind']], package_id=e['package_id'],
-        topic=e['topic'], reason=e['reason'], detail=e['detail'], time=e['time']), tp.SIM_EVENT))
+        topic=e['topic'], reason=e['reason'], detail=e['detail'], time=e['time'],
+        vehicle=e.get('vehicle', 0)), tp.SIM_EVENT))
 
 
 def _sample(rec: Recording, topic: str, k: int, value: float | None) -> None:
