@@ -17,7 +17,13 @@ from typing import Any
 from apds_ros2 import constants as c
 from apds_ros2.node_support import make_executor
 from apds_ros2.system import description as d
-from apds_ros2.system.processes import POLL_S, SUPERVISOR, ProcessOptions, ProcessRecord
+from apds_ros2.system.processes import (
+    POLL_S,
+    SUPERVISOR,
+    ProcessOptions,
+    ProcessRecord,
+    log_path,
+)
 
 SUPERVISOR_SETTLE_S = 0.5   # wall s between its barrier topics matching and its JOIN
 LOST, BACK = 'lost', 'back'
@@ -196,7 +202,7 @@ class Respawner:
     def ended(self, record: ProcessRecord) -> bool:
         """A process ended mid-run: schedule its restart; False if it is not to restart."""
         node = record.node
-        if not (self._o.respawn and node in d.MANAGED_NAMES
+        if not (self._o.respawn and node in d.managed_names(d.vehicle_count(self._o))
                 and self._count.get(node, 0) < self._o.respawn_limit):
             return False
         self._count[node] = self._count.get(node, 0) + 1
@@ -218,5 +224,5 @@ class Respawner:
         ready = [r for when, r in self._due if when <= now]
         self._due = [(when, r) for when, r in self._due if when > now]
         return [(r, ProcessRecord(node=r.node, argv=self._argv[r.node],
-                                  log=self._log_dir / f'{r.node}.log',
+                                  log=log_path(self._log_dir, r.node),
                                   incarnation=self._count[r.node])) for r in ready]

@@ -50,15 +50,21 @@ class ProcessOptions(SystemOptions):
     respawn_limit: int = 3             # restarts per node
     respawn_delay: float = 0.0         # wall s between a process ending and its restart
     kills: list[tuple[float, str]] = field(default_factory=list)   # (sim s, node): SIGKILL
+    hosts: bool = False                # each node on its host's network namespace (hosts.py)
+    # (wall s after step 0, host, wall s): a host's link cut for that long, then restored
+    cuts: list[tuple[float, str, float]] = field(default_factory=list)
     launcher: str = 'scripts'          # one of LAUNCHERS
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.launcher not in LAUNCHERS:
             raise ValueError(f'launcher must be one of {LAUNCHERS}')
+        managed = d.managed_names(d.vehicle_count(self))
         for _, node in self.kills:
-            if node not in d.MANAGED_NAMES:
-                raise ValueError(f'kills: {node!r} is not one of {d.MANAGED_NAMES}')
+            if node not in managed:
+                raise ValueError(f'kills: {node!r} is not one of {managed}')
+        if self.cuts and not self.hosts:
+            raise ValueError('cuts: a link can be cut only between hosts (hosts=True)')
         if self.respawn_limit < 0 or self.respawn_delay < 0:
             raise ValueError('respawn_limit and respawn_delay must not be negative')
 
@@ -120,8 +126,10 @@ def commands(options: ProcessOptions, results_file: str,
     # In lockstep the supervisor times kills as a member of the barrier.
     extra = (SUPERVISOR,) if options.kills else ()
     out = []
-    for spec in d.NODES:
+    for spec in d.fleet_nodes(d.vehicle_count(options)):
         args = list(base)
+        if spec.vehicle:
+            args += ['-r', f'__ns:={spec.namespace}']
         values = d.parameters(spec, options, results_file=results_file, restart=restart,
                               external_respawn=options.respawn, extra_participants=extra)
         for k, v in values.items():
@@ -129,8 +137,22 @@ def commands(options: ProcessOptions, results_file: str,
                 args += _param(k, v)
         exe = (_module_main(spec.module) if options.launcher == 'timed-spin'
                else executable(spec.script, spec.module))
-        out.append((spec.name, [*exe, *args, *options.extra_ros_args]))
+        out.append((spec.full_name, [*exe, *args, *options.extra_ros_args]))
     return out
+
+
+def log_path(log_dir: Path, node: str) -> Path:
+    """Node ``node``'s log (a fleet vehicle's agv2/ds: agv2.ds.log)."""
+    return log_dir / f'{node.replace("/", ".")}.log'
+
+
+def host_of(node: str) -> str:
+    """The host a node runs on with ``hosts`` (docs/hosts.md): the simulator on 'sim', vehicle
+    k's nodes on 'agv<k>', the scheduling services and the manager on 'ss'."""
+    if node == c.SIM_NODE:
+        return 'sim'
+    head, _, _ = node.partition('/')
+    return head if head != node else 'ss'
 
 
 def spawn(record: ProcessRecord, env: dict[str, str], logs: list[IO[bytes]]) -> None:

@@ -25,6 +25,8 @@ from apds_ros2.system.processes import (
     ProcessRecord,
     bring_up_failed,
     commands,
+    host_of,
+    log_path,
     log_times,
     read_results,
     reap,
@@ -46,6 +48,7 @@ class MultiprocRun:
     stepping: float | None = None      # s from step 0 to the end of the run (simulator's log)
     manager_restarts: int = 0          # lifecycle manager restarts after a failed bring-up
     restarts: list[Restart] = field(default_factory=list)   # ``respawn``, in order
+    cuts: list[dict[str, Any]] = field(default_factory=list)   # links cut: host, wall s
 
     def record(self, node: str) -> ProcessRecord:
         """The node's last process (``processes`` holds every one, restarts too)."""
@@ -105,7 +108,13 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
     o = options or ProcessOptions()
     tmp = tempfile.mkdtemp(prefix='apds-multiproc-')
     watcher = None
+    net = None
     try:
+        if o.hosts:       # each node on its own host: network namespaces on one bridge
+            from apds_ros2.system.hosts import HostNetwork
+            names = [c.SIM_NODE] + [n for n, _ in commands(o, '')]
+            net = HostNetwork(list(dict.fromkeys(host_of(n) for n in names)),
+                              tag=f'f{os.getpid() % 100000}').open()
         log_dir = Path(o.log_dir) if o.log_dir else Path(tmp)
         log_dir.mkdir(parents=True, exist_ok=True)
         results = Path(o.results_file) if o.results_file else Path(tmp) / 'results.json'
@@ -116,19 +125,23 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
         live: dict[str, ProcessRecord] = {}     # each node's current process
         logs: list[IO[bytes]] = []
         restarts = 0
-        respawner = Respawner(o, dict(commands(o, str(results), restart=True)), log_dir)
+        respawner = Respawner(o, {n: _on_host(net, n, argv) for n, argv in
+                                  commands(o, str(results), restart=True)}, log_dir)
         if o.kills or o.respawn:
-            watcher = SupervisorNode(
-                o.domain_id, lockstep=o.lockstep,
-                on_time=(lambda t: respawner.inject(live, t)) if o.kills else None)
+            def make_watcher() -> SupervisorNode:
+                return SupervisorNode(
+                    o.domain_id, lockstep=o.lockstep,
+                    on_time=(lambda t: respawner.inject(live, t)) if o.kills else None)
+            watcher = make_watcher() if net is None else net.within('ss', make_watcher)
         pause = watcher.spin if watcher is not None else time.sleep
 
         started_wall, started = time.time(), time.monotonic()
         try:
             for node, argv in commands(o, str(results)):
-                record = ProcessRecord(node=node, argv=argv, log=log_dir / f'{node}.log')
+                record = ProcessRecord(node=node, argv=_on_host(net, node, argv),
+                                       log=log_path(log_dir, node))
                 record.log.write_bytes(b'')
-                spawn(record, env, logs)
+                spawn(record, _host_env(net, node, env), logs)
                 records.append(record)
                 live[node] = record
             manager = live[c.MANAGER_NODE]
@@ -136,6 +149,7 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
             text = None
             stepping_seen = False
             next_check = 0.0
+            cutter = _Cutter(net, o.cuts)
             while text is None:
                 text = read_results(results)
                 if text is not None:
@@ -150,7 +164,7 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
                             f'log ({r.log}):\n{tail(r.log)}')
                     del live[r.node]
                 for restart, record in respawner.due():
-                    spawn(record, env, logs)
+                    spawn(record, _host_env(net, record.node, env), logs)
                     records.append(record)
                     live[record.node] = record
                     restart.new_pid, restart.started_at = record.pid, time.time()
@@ -161,6 +175,8 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
                 if not stepping_seen and waited >= next_check:
                     next_check = waited + 0.25
                     stepping_seen = 'start' in log_times(sim_log)
+                    if stepping_seen:
+                        cutter.start()
                     if (not stepping_seen and restarts < o.manager_restarts
                             and bring_up_failed(manager.log)):
                         # The first service call to a node whose process has just started
@@ -172,13 +188,15 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
                             log.write(f'--- multiproc: bring-up failed, manager restart '
                                       f'{restarts} ---\n'.encode())
                         manager.returncode, manager.ended_by = None, ''
-                        spawn(manager, env, logs)
+                        spawn(manager, _host_env(net, manager.node, env), logs)
                     if (o.start_timeout is not None and not stepping_seen
                             and waited > o.start_timeout):
                         raise TimeoutError(f'no step 0 within {o.start_timeout:.0f} s; the '
                                            f'simulator\'s log:\n{tail(sim_log)}')
+                cutter.poll()
                 pause(POLL_S)
             wall = time.monotonic() - started
+            cutter.restore_all()
         finally:
             stop(records, o.term_timeout)
             for log in logs:
@@ -191,8 +209,59 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
             match_marks(respawner.restarts, watcher.marks)
         return MultiprocRun(results=json.loads(text), results_text=text, wall=wall,
                             processes=records, first_step=first, stepping=stepping,
-                            manager_restarts=restarts, restarts=respawner.restarts)
+                            manager_restarts=restarts, restarts=respawner.restarts,
+                            cuts=cutter.done)
     finally:
         if watcher is not None:
             watcher.close()
+        if net is not None:
+            net.close()
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+class _Cutter:
+    """``ProcessOptions.cuts``: each host's link cut at its wall time after step 0 and
+    restored after its length (docs/hosts.md)."""
+
+    def __init__(self, net: Any, cuts: list[tuple[float, str, float]]) -> None:
+        self._net, self._plan = net, sorted(cuts)
+        self._t0: float | None = None
+        self._open: list[tuple[float, str, dict[str, Any]]] = []   # (restore at, host, record)
+        self.done: list[dict[str, Any]] = []
+
+    def start(self) -> None:
+        if self._t0 is None:
+            self._t0 = time.monotonic()
+
+    def poll(self) -> None:
+        if self._t0 is None:
+            return
+        now = time.monotonic() - self._t0
+        while self._plan and self._plan[0][0] <= now:
+            at, host, length = self._plan.pop(0)
+            self._net.cut(host)
+            record = {'host': host, 'cut_s': round(now, 3), 'planned_s': at, 'for_s': length}
+            self._open.append((now + length, host, record))
+            self.done.append(record)
+        for item in [x for x in self._open if x[0] <= now]:
+            self._restore(item, now)
+
+    def _restore(self, item: tuple[float, str, dict[str, Any]], now: float) -> None:
+        self._open.remove(item)
+        self._net.restore(item[1])
+        item[2]['restored_s'] = round(now, 3)
+
+    def restore_all(self) -> None:
+        now = 0.0 if self._t0 is None else time.monotonic() - self._t0
+        for item in list(self._open):
+            self._restore(item, now)
+
+
+def _on_host(net: Any, node: str, argv: list[str]) -> list[str]:
+    """``argv`` run on node ``node``'s host (as it is without hosts)."""
+    return argv if net is None else net.command(host_of(node), argv)
+
+
+def _host_env(net: Any, node: str, env: dict[str, str]) -> dict[str, str]:
+    """The environment of node ``node``'s process on its host (DDS across the subnet)."""
+    return env if net is None else net.env(host_of(node), env)

@@ -367,7 +367,9 @@ for _name, _summary, _module in (
         ('soak', 'random packages, the package books audited at every step, faults injected',
          'apds_ros2.tools.soak'),
         ('flood', '10,000 malformed requests on the ros_shim endpoint; nothing may give way',
-         'apds_ros2.tools.flood')):
+         'apds_ros2.tools.flood'),
+        ('fleet', 'N AGVs, one process per node, each vehicle on a host of its own (--hosts)',
+         'apds_ros2.tools.fleet')):
     COMMANDS[_name] = (_summary, _delegate(_module, f'./apds {_name}'))
 
 
