@@ -44,10 +44,17 @@ class TrafficParams:
                 raise ValueError(f'{name} must be a positive number of feet, got {value!r}')
 
 
+_FLOWS: dict[int, tuple[Track, int]] = {}   # id(track) -> (track, its flow): asked each step
+
+
 def flow(track: Track) -> int:
     """The one direction of a fleet: the way the start heading points at the pickup."""
-    return track.travel_direction(track.project(track.pickup.x, track.pickup.y).s,
-                                  track.start_heading)
+    known = _FLOWS.get(id(track))
+    if known is None or known[0] is not track:
+        going = track.travel_direction(track.project(track.pickup.x, track.pickup.y).s,
+                                       track.start_heading)
+        known = _FLOWS[id(track)] = (track, going)
+    return known[1]
 
 
 def holds(track: Track, places: Sequence[tuple[float, float, float, float]],
