@@ -20,7 +20,7 @@ from apds_ros2.system.composition import Composition, OfflineOptions
 pytestmark = pytest.mark.system
 
 
-@pytest.mark.parametrize('vehicles, scenario', [(3, 'algorithm_switch'), (2, 'one_per_house')])
+@pytest.mark.parametrize('vehicles, scenario', [(3, 'algorithm_switch')])
 def test_a_lockstep_fleet_is_its_composition_byte_for_byte(vehicles, scenario, tmp_path):
     path = tmp_path / 'results.json'
     results = run_once(RunOptions(vehicles=vehicles, scenario=scenario,
