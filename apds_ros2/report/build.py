@@ -21,14 +21,17 @@ from apds_ros2.report.document import report_markdown
 if TYPE_CHECKING:
     from concurrent.futures import Executor, Future
 
+FLEET_FIELDS = ('safety_violations', 'min_separation', 'stalls', 'safety_distance')
 PACKAGE_FIELDS = ('id', 'house', 'arrival', 'deadline', 'delivery_time', 'picked_up',
                   'dropped_off', 'lateness')
 
 
 def summary(results: Mapping[str, Any]) -> dict[str, Any]:
     """The per-algorithm part of results.json."""
-    return {
-        'packages': [{k: p[k] for k in PACKAGE_FIELDS} for p in
+    fleet = 'vehicles' in results       # a fleet's record: who delivered each, the traffic
+    fields = PACKAGE_FIELDS + (('vehicle',) if fleet else ())
+    out = {
+        'packages': [{k: p[k] for k in fields} for p in
                      sorted(results['packages'], key=lambda p: (p['arrival'], p['id']))],
         'max_lateness': results['max_lateness'],
         'makespan': results['makespan'],
@@ -41,6 +44,11 @@ def summary(results: Mapping[str, Any]) -> dict[str, Any]:
         'end': results.get('end'),
         'lost': results.get('lost'),
     }
+    if fleet:
+        out.update({k: results[k] for k in FLEET_FIELDS})
+        out['delivered_by_vehicle'] = {str(v['vehicle']): v['delivered']
+                                       for v in results['vehicles']}
+    return out
 
 
 # --- the folder ----------------------------------------------------------------------------

@@ -29,7 +29,21 @@ def rows(by_algorithm: Mapping[str, Results]) -> list[dict[str, Any]]:
             row[f'{algorithm}_picked_up'] = p['picked_up']
             row[f'{algorithm}_dropped_off'] = p['dropped_off']
             row[f'{algorithm}_lateness'] = p['lateness']
+            if 'vehicle' in p:                   # a fleet's: who delivered it
+                row[f'{algorithm}_vehicle'] = p['vehicle']
     return [out[k] for k in sorted(out)]
+
+
+def fleet_line(results: Results) -> str:
+    """A fleet's traffic record in words ('' for one vehicle): the judge's safety violations
+    and stalls, and how many packages each vehicle delivered."""
+    if 'vehicles' not in results:
+        return ''
+    per = '/'.join(str(v['delivered']) for v in results['vehicles'])
+    closest = results.get('min_separation')
+    return (f"{len(results['vehicles'])} vehicles, delivered {per}; safety violations "
+            f"{results['safety_violations']} (closest {_fmt(closest)} ft), stalls "
+            f"{results['stalls']}")
 
 
 def _fmt(value: Any) -> str:
@@ -62,13 +76,17 @@ def ending(results: Results) -> str:
 def markdown(by_algorithm: Mapping[str, Results]) -> str:
     algs = list(by_algorithm)
     head = ['Arrival (s)', 'Delivery time (s)', 'House', 'Deadline (s)']
+    fleet = any('vehicle' in p for r in by_algorithm.values() for p in r['packages'])
     for alg in algs:
         head += [f'Dropped off, {alg} (s)', f'Lateness, {alg} (s)']
+        head += [f'Vehicle, {alg}'] if fleet else []
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for row in rows(by_algorithm):
         cells = [row['arrival'], row['delivery_time'], row['house'], row['deadline']]
         for alg in algs:
             cells += [row.get(f'{alg}_dropped_off'), row.get(f'{alg}_lateness')]
+            if f'{alg}_vehicle' in row:
+                cells.append(row[f'{alg}_vehicle'])
         lines.append('| ' + ' | '.join(_fmt(v) for v in cells) + ' |')
     lines += ['', '| Algorithm | Max lateness (s) | Makespan (s) | Latest drop-off (s) '
                   '| Turn-arounds | End |', '|---|---|---|---|---|---|']
@@ -76,6 +94,9 @@ def markdown(by_algorithm: Mapping[str, Results]) -> str:
         r = by_algorithm[alg]
         lines.append(f'| {alg} | {_fmt(lateness)} | {_fmt(makespan)} | {_fmt(latest)} '
                      f'| {_fmt(r.get("turn_arounds"))} | {ending(r)} |')
+    fleet = [f'- {alg}: {fleet_line(r)}' for alg, r in by_algorithm.items() if fleet_line(r)]
+    if fleet:
+        lines += ['', *fleet]
     return '\n'.join(lines) + '\n'
 
 
@@ -97,8 +118,9 @@ def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None =
     """A fixed-width table for the terminal."""
     algs = list(algorithms or by_algorithm)
     head = f"{'arrival':>7} {'deliv':>5} {'house':>5} {'deadline':>8}"
+    fleet = any('vehicle' in p for r in by_algorithm.values() for p in r['packages'])
     for alg in algs:
-        head += f" {alg + ' drop':>10} {alg + ' late':>10}"
+        head += f" {alg + ' drop':>10} {alg + ' late':>10}" + (f" {'veh':>4}" if fleet else '')
     lines = [head, '-' * len(head)]
     for row in rows(by_algorithm):
         line = (f"{_fmt(row['arrival']):>7} {_fmt(row['delivery_time']):>5} "
@@ -106,6 +128,8 @@ def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None =
         for alg in algs:
             line += (f" {_fmt(row.get(f'{alg}_dropped_off')):>10}"
                      f" {_fmt(row.get(f'{alg}_lateness')):>10}")
+            if f'{alg}_vehicle' in row:
+                line += f" {'v' + str(row[f'{alg}_vehicle']):>4}"
         lines.append(line)
     lines.append('')
     for alg, lateness, makespan, latest in summary(by_algorithm):
@@ -113,4 +137,6 @@ def text(by_algorithm: Mapping[str, Results], algorithms: Sequence[str] | None =
         lines.append(f'{alg:>5}: max lateness {_secs(lateness)}, makespan {_secs(makespan)} '
                      f'(latest drop-off {_secs(latest)}), {_fmt(r.get("turn_arounds"))} '
                      f'turn-arounds; end: {ending(r)}')
+        if fleet_line(r):
+            lines.append(f'{"":>5}  {fleet_line(r)}')
     return '\n'.join(lines) + '\n'
