@@ -111,7 +111,8 @@ def run_processes(options: ProcessOptions | None = None) -> MultiprocRun:
     net = None
     try:
         if o.hosts:       # each node on its own host: network namespaces on one bridge
-            from apds_ros2.system.hosts import HostNetwork
+            from apds_ros2.system.hosts import HostNetwork, sweep
+            sweep()                # what a run that died left behind (docs/hosts.md)
             names = [c.SIM_NODE] + [n for n, _ in commands(o, '')]
             net = HostNetwork(list(dict.fromkeys(host_of(n) for n in names)),
                               tag=f'f{os.getpid() % 100000}').open()
