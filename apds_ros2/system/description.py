@@ -221,7 +221,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
             'mode': options.mode, 'real_time_factor': float(options.real_time_factor),
             'scenario_file': options.scenario, 'algorithm': options.algorithm,
             'results_file': options.results_file if results_file is None else results_file,
-            **({'vehicles': n} if n > 1 else {}), **options.sim_overrides}
+            **({'vehicles': options.vehicles} if options.vehicles else {}),
+            **options.sim_overrides}
         if options.lockstep:
             members = values.get('lockstep_participants', lockstep_members(n))
             values['lockstep_participants'] = [*members, *extra_participants]
