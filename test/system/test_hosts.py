@@ -19,14 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import rclpy
-from kit.dds_peers import QOS
 from kit.waits import wait_until
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
 
 from apds_ros2.grade.netns import ip
 from apds_ros2.system import hosts
@@ -143,30 +136,10 @@ def test_a_cut_link_stops_the_messages_and_a_restored_one_brings_them_back(
     assert after[0][0] - before[-1] > 1, 'the messages of the cut are missing'
 
 
-def test_a_node_of_this_process_joins_a_host(net: HostNetwork, peers: list[Peer]) -> None:
-    heard: list[str] = []
-
-    def make() -> tuple[Context, Node]:
-        ctx = Context()
-        rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-        node = Node('hosts_observer', context=ctx)
-        node.create_subscription(String, 'hosts_within', lambda m: heard.append(m.data), QOS)
-        return ctx, node
-
-    ctx, node = net.within('a', make)
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST', 'restored after'
-    try:
-        peers.append(Peer(net, 'b', 'pub', 'hosts_within'))
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        end = time.monotonic() + DISCOVERY_S
-        while len(heard) < 5 and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        assert len(heard) >= 5, 'b -> this process, inside a'
-        executor.shutdown()
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+# ``HostNetwork.within`` (a node of the calling process on a host) works only in a process
+# that has made no DDS participant before (Fast DDS takes the process's interfaces once):
+# the supervisor's watcher is made so in a fresh ``./apds fleet`` process, and
+# test/fleet/test_fleet_hosts.py's kills, timed by that watcher on host 'ss', exercise it.
 
 
 def _root_links() -> list[str]:
