@@ -17,7 +17,9 @@ from typing import Any
 
 from apds_interfaces.msg import SimEvent
 from apds_ros2 import constants as c
+from apds_ros2.messages import vehicle_of
 from apds_ros2.shim import protocol as p
+from apds_ros2.shim import vehicles as fleet
 
 EVENTS_KEPT = 20
 SIM_SILENT_S = 1.0           # no /time for this long: the page says the simulator is silent
@@ -25,19 +27,25 @@ SIM_SILENT_S = 1.0           # no /time for this long: the page says the simulat
 _EVENT_NAMES = {SimEvent.KIND_ARRIVED: 'arrived', SimEvent.KIND_PICKED_UP: 'picked_up',
                 SimEvent.KIND_DELIVERED: 'delivered', SimEvent.KIND_REFUSED: 'refused',
                 SimEvent.KIND_OFF_TRACK: 'off_track', SimEvent.KIND_BACK_ON_TRACK: 'on_track',
-                SimEvent.KIND_ALGORITHM: 'algorithm', SimEvent.KIND_RUN_COMPLETE: 'complete'}
+                SimEvent.KIND_ALGORITHM: 'algorithm', SimEvent.KIND_RUN_COMPLETE: 'complete',
+                SimEvent.KIND_SAFETY: 'safety', SimEvent.KIND_STALL: 'stall'}
 _DEFAULTS = {p.FLOAT64: 0.0, p.STRING: '', p.LIST: [], p.DICTIONARY: None}
+_POSE = {'x': c.X_POSITION, 'y': c.Y_POSITION, 'theta': c.ANGLE_POSITION, 'e': c.DISPLACEMENT,
+         'vx': c.X_VELOCITY, 'vy': c.Y_VELOCITY, 'omega': c.ANGULAR_VELOCITY}
 
 
 class Snapshot:
-    """The latest value of every course topic, plus what the web page shows. Thread-safe."""
+    """The latest value of every course topic, plus what the web page shows. Thread-safe.
 
-    def __init__(self) -> None:
+    Values are kept by ``vehicles.key``: a topic's name, or /k/<name> for vehicle k >= 2."""
+
+    def __init__(self, vehicles: int = 1) -> None:
         self._lock = threading.Lock()
-        self._values: dict[str, Any] = {name: _DEFAULTS[t.kind] for name, t in p.TOPICS.items()}
+        self.vehicles = vehicles
+        self._values: dict[str, Any] = {k: _DEFAULTS[t.kind] for k, t, _ in fleet.served(vehicles)}
         self._cache: dict[str, bytes] = {}
         self._events: deque[dict[str, Any]] = deque(maxlen=EVENTS_KEPT)
-        self.carried: int | None = None
+        self._carried: dict[int, int] = {}       # vehicle -> the package it carries
         self._last_time_wall: float | None = None
         self.requests = 0
         self.errors = 0
@@ -48,38 +56,48 @@ class Snapshot:
             self._cache.pop(topic, None)
             if topic == c.TIME:
                 self._last_time_wall = time.monotonic()
-            elif topic == c.REQUEST and self.carried is not None and \
-                    all(d['id'] != self.carried for d in value):
-                self.carried = None
+            elif topic == c.REQUEST and self._carried:
+                ids = {d['id'] for d in value}
+                self._carried = {k: i for k, i in self._carried.items() if i in ids}
+
+    @property
+    def carried(self) -> int | None:
+        """Vehicle 1's package, if it carries one (the page's Picked Pkg)."""
+        with self._lock:
+            return self._carried.get(1)
 
     def get(self, topic: str) -> Any:
         with self._lock:
             return self._values[topic]
 
-    def reply(self, topic: p.Topic) -> bytes:
-        """The encoded GET reply of ``topic`` (cached until its value changes)."""
+    def reply(self, topic: p.Topic, vehicle: int = 0) -> bytes:
+        """The encoded GET reply of vehicle ``vehicle``'s ``topic`` (cached until its value
+        changes)."""
+        name = fleet.key(topic.name, vehicle)
         with self._lock:
-            body = self._cache.get(topic.name)
+            body = self._cache.get(name)
             if body is None:
-                body = p.encode(p.reply(topic.kind, self._values[topic.name]))
-                self._cache[topic.name] = body
+                body = p.encode(p.reply(topic.kind, self._values[name]))
+                self._cache[name] = body
             return body
 
     def event(self, ev: SimEvent) -> None:
+        vehicle = vehicle_of(ev.vehicle)
         with self._lock:
             if ev.kind == SimEvent.KIND_PICKED_UP:
-                self.carried = int(ev.package_id)
-            elif ev.kind == SimEvent.KIND_DELIVERED and self.carried == ev.package_id:
-                self.carried = None
+                self._carried[vehicle] = int(ev.package_id)
+            elif ev.kind == SimEvent.KIND_DELIVERED and \
+                    self._carried.get(vehicle) == ev.package_id:
+                del self._carried[vehicle]
             if ev.kind in (SimEvent.KIND_BACK_ON_TRACK,):
                 return
             self._events.append({'time': ev.time, 'kind': _EVENT_NAMES.get(ev.kind, '?'),
                                  'id': int(ev.package_id), 'topic': ev.topic,
-                                 'text': ev.reason or ev.detail})
+                                 'text': ev.reason or ev.detail, 'vehicle': int(ev.vehicle)})
 
     def reset(self) -> None:
         with self._lock:
-            self.carried = None
+            self._carried = {}
 
     def count(self, status: int) -> None:
         with self._lock:
@@ -96,7 +114,10 @@ class Snapshot:
                 'time': v[c.TIME], 'x': v[c.X_POSITION], 'y': v[c.Y_POSITION],
                 'theta': v[c.ANGLE_POSITION], 'e': v[c.DISPLACEMENT],
                 'vx': v[c.X_VELOCITY], 'vy': v[c.Y_VELOCITY], 'omega': v[c.ANGULAR_VELOCITY],
-                'queue': list(v[c.REQUEST]), 'carried': self.carried,
+                'queue': list(v[c.REQUEST]), 'carried': self._carried.get(1),
+                'vehicles': [{'vehicle': k, 'carried': self._carried.get(k),
+                              **{f: v[fleet.key(t, k)] for f, t in _POSE.items()}}
+                             for k in range(1, self.vehicles + 1)],
                 'algorithm': v[c.ALGORITHM], 'events': list(self._events),
                 'sim': {'heard': silent is not None,
                         'alive': silent is not None and silent < SIM_SILENT_S,

@@ -67,7 +67,7 @@ class Topic:
     kind: str
     readable: bool = True        # GET serves its latest value
     writable: bool = False       # POST reaches the simulator
-    vehicle: bool = False        # also served as /1/<name>
+    vehicle: bool = False        # one per vehicle: also /1/<name> .. /N/<name> (vehicles.py)
 
 
 # The topic table, in the course's direction of flow (course-environment.md, "Topics").

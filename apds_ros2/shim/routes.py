@@ -1,11 +1,12 @@
 """The ros_shim protocol's routes: what each request means, as calls on the node's ``Endpoint``.
 
 ``GET /`` the topic table; ``GET /<topic>`` the latest value under every alias of its type;
-``POST /<topic>?<type name>=<value>`` (or the same as a form body) publishes; ``/1/<topic>`` is
-the single vehicle's; ``/ui/`` the web page (``apds_ros2/shim/web/``) with ``/ui/state``,
-``/ui/track`` and the buttons ``POST /ui/add|reset|edf|fifo``. Values are parsed and checked by
-``protocol``; the transport (``transport``) has read the request within its bounds. Everything
-answers JSON, errors included. docs/course-compatibility.md has the details.
+``POST /<topic>?<type name>=<value>`` (or the same as a form body) publishes; ``/k/<topic>`` is
+vehicle k's (``vehicles``; unprefixed: vehicle 1's); ``/ui/`` the web page
+(``apds_ros2/shim/web/``) with ``/ui/state``, ``/ui/track`` and the buttons
+``POST /ui/add|reset|edf|fifo``. Values are parsed and checked by ``protocol``; the transport
+(``transport``) has read the request within its bounds. Everything answers JSON, errors
+included. docs/course-compatibility.md has the details.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any, Protocol
 
 from apds_ros2 import constants as c
 from apds_ros2.shim import protocol as p
+from apds_ros2.shim import vehicles as fleet
 from apds_ros2.shim.exchange import Snapshot
 from apds_ros2.shim.transport import HttpApp, HttpHandler
 from apds_ros2.track.geometry import Track
@@ -33,6 +35,7 @@ class Endpoint(HttpApp, Protocol):
     """What the routes ask of the node (thread-safe: HTTP threads call it)."""
 
     snapshot: Snapshot
+    vehicles: int          # the simulator's; /1/ .. /N/ are served
     table_body: bytes      # GET / (encoded once)
     track_body: bytes      # GET /ui/track (encoded once)
 
@@ -40,8 +43,9 @@ class Endpoint(HttpApp, Protocol):
         """(bytes, content type) of a page file under STATIC."""
         ...
 
-    def write(self, topic: p.Topic, value: Any) -> Any:
-        """Apply a client's write; the value as applied, or ProtocolError with the reason."""
+    def write(self, topic: p.Topic, value: Any, vehicle: int = 0) -> Any:
+        """Apply a client's write to vehicle ``vehicle``'s ``topic`` (0: the path does not
+        say); the value as applied, or ProtocolError with the reason."""
         ...
 
     def call(self, service: str) -> tuple[bool, str]:
@@ -107,8 +111,8 @@ class ShimHandler(HttpHandler):
         elif path == '/favicon.ico':
             self._send(204, body=b'')
         else:
-            topic = p.resolve_topic(path)
-            self._send(200, body=node.snapshot.reply(topic))
+            topic, vehicle = fleet.resolve(path, node.vehicles)
+            self._send(200, body=node.snapshot.reply(topic, vehicle))
 
     def _get_ui(self, path: str) -> None:
         node = self.endpoint
@@ -141,7 +145,8 @@ class ShimHandler(HttpHandler):
         if path.startswith('/ui'):
             raise p.ProtocolError(404, f'no button {p.show(path)} '
                                        f'(buttons: {", ".join(_BUTTONS)})')
-        topic = p.resolve_topic(path)
+        topic, vehicle = fleet.resolve(path, node.vehicles)
+        served = fleet.key(topic.name, vehicle)
         try:
             pairs = urllib.parse.parse_qsl(query, keep_blank_values=True, max_num_fields=64,
                                            errors='strict')
@@ -153,13 +158,13 @@ class ShimHandler(HttpHandler):
             name = p.parse_query(pairs, topic)[0] if topic.kind == p.FLOAT64 else (
                 pairs[0][0] if pairs else p.TABLE_NAME[topic.kind])
             node.ignored_write(topic.name)
-            self._send(200, {name: node.snapshot.get(topic.name), 'topic': topic.name,
+            self._send(200, {name: node.snapshot.get(served), 'topic': served,
                              'ignored': f'{topic.name} is published by the simulator; '
                                         f'the value was not applied'})
             return
         name, value = p.parse_query(pairs, topic)
-        echoed = node.write(topic, value)
-        self._send(200, {name: echoed, 'topic': topic.name})
+        echoed = node.write(topic, value, vehicle)
+        self._send(200, {name: echoed, 'topic': served})
 
 
 _METHODS: dict[str, Callable[[ShimHandler], None]] = {

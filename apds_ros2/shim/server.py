@@ -6,7 +6,9 @@ simulator through it.
 subscriptions write the ``Snapshot`` HTTP threads read, and HTTP threads queue ``Action``s in
 the ``Outbox`` that a node timer (``flush_period``, 2 ms) drains on the executor thread and
 publishes or calls. (A guard condition would wake the executor at once, but rclpy's
-EventsExecutor does not support guard conditions, so a short timer it is.)
+EventsExecutor does not support guard conditions, so a short timer it is.) With ``vehicles``
+N >= 2 vehicle k's topics are ``/k/<topic>`` over HTTP and ``/agv<k>/<topic>`` on ROS
+(``vehicles``).
 
 Bad input is refused with its reason in the reply (4xx; 5xx only for the endpoint's own
 trouble), before anything reaches the simulator: values the simulator's own rules would refuse
@@ -39,9 +41,11 @@ from apds_interfaces.msg import (
 )
 from apds_ros2 import constants as c
 from apds_ros2.ecs import world as w
+from apds_ros2.messages import vehicle_of
 from apds_ros2.node_support import declare
 from apds_ros2.qos import qos_for
 from apds_ros2.shim import protocol as p
+from apds_ros2.shim import vehicles as fleet
 from apds_ros2.shim.exchange import Action, Outbox, Snapshot
 from apds_ros2.shim.limits import (
     MAX_CONNECTIONS,
@@ -67,6 +71,9 @@ MAX_EVENTS_PER_FLUSH = 25
 # not only as a SimEvent the sender never sees.
 VELOCITY_LIMITS = {c.X_VELOCITY: w.MAX_SPEED_FTPS, c.Y_VELOCITY: w.MAX_SPEED_FTPS,
                    c.ANGULAR_VELOCITY: w.MAX_TURN_RATE_RADPS}
+_SAMPLES = (c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC, c.DISPLACEMENT,
+            c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)   # Float64s, one per vehicle
+_VELOCITIES = (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)
 
 
 # --- the node ------------------------------------------------------------------------------
@@ -81,6 +88,12 @@ class ShimServerNode(Node):
         program's only reachable peer while this node stays in the host's)."""
         super().__init__(c.SHIM_NODE, **kwargs)
         self._given_socket = listen_socket
+        self.vehicles = int(declare(
+            self, 'vehicles', 1, "The simulator's vehicles (its own parameter 'vehicles'); 2 "
+            'or more: vehicle k is served as /k/<topic>, on ROS under /agv<k>.'))
+        if not 1 <= self.vehicles <= w.MAX_VEHICLES:
+            super().destroy_node()
+            raise ValueError(f'vehicles: 1 to {w.MAX_VEHICLES}, got {self.vehicles}')
         self.host = host if host is not None else declare(
             self, 'host', c.SHIM_HOST, 'Address to bind (127.0.0.1: this machine only).')
         port_param = declare(self, 'port', c.SHIM_PORT,
@@ -103,9 +116,9 @@ class ShimServerNode(Node):
         self.limiter = RateLimiter(rate, burst)
         track_file = declare(self, 'track_file', '', "Track YAML for the page; '' = the course.")
         self.track = track or (load_track(track_file) if track_file else default_track())
-        self.snapshot = Snapshot()
+        self.snapshot = Snapshot(self.vehicles)
         self.outbox = Outbox()
-        self.table_body = p.encode(p.topic_table())
+        self.table_body = p.encode(fleet.topic_table(self.vehicles))
         self.track_body = p.encode(track_json(self.track))
         self._static: dict[str, tuple[bytes, str]] = {}
         self._warned: set[str] = set()
@@ -122,23 +135,27 @@ class ShimServerNode(Node):
             super().destroy_node()
             raise
 
-        for topic in (c.TIME, c.X_POSITION, c.Y_POSITION, c.ANGLE_POSITION, c.ANGLE_POSITION_SPEC,
-                      c.DISPLACEMENT, c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY):
-            self.create_subscription(Float64, topic,
-                                     lambda m, t=topic: self.snapshot.set(t, float(m.data)),
-                                     qos_for(topic))
+        self.create_subscription(Float64, c.TIME,
+                                 lambda m: self.snapshot.set(c.TIME, float(m.data)),
+                                 qos_for(c.TIME))
+        for k in range(1, self.vehicles + 1):
+            for topic in _SAMPLES:
+                served = fleet.key(topic, k)
+                self.create_subscription(
+                    Float64, self._ros(topic, k),
+                    lambda m, t=served: self.snapshot.set(t, float(m.data)), qos_for(topic))
         self.create_subscription(PackageQueue, c.REQUEST, self._on_queue, qos_for(c.REQUEST))
         self.create_subscription(String, c.ALGORITHM,
                                  lambda m: self.snapshot.set(c.ALGORITHM, m.data),
                                  qos_for(c.ALGORITHM))
         self.create_subscription(SimEvent, c.EVENTS, self.snapshot.event, qos_for(c.EVENTS))
-        self.create_subscription(PickupRequest, c.PICKUP, lambda m: self.snapshot.set(
-            c.PICKUP, {'id': int(m.id), 'time': m.time}), qos_for(c.PICKUP))
-        self.create_subscription(DeliveryReport, c.DELIVERED, lambda m: self.snapshot.set(
-            c.DELIVERED, {'id': int(m.id), 'time': m.time}), qos_for(c.DELIVERED))
+        self.create_subscription(PickupRequest, c.PICKUP,
+                                 lambda m: self._on_report(c.PICKUP, m), qos_for(c.PICKUP))
+        self.create_subscription(DeliveryReport, c.DELIVERED,
+                                 lambda m: self._on_report(c.DELIVERED, m), qos_for(c.DELIVERED))
 
-        self._pubs = {t: self.create_publisher(Float64, t, qos_for(t))
-                      for t in (c.X_VELOCITY, c.Y_VELOCITY, c.ANGULAR_VELOCITY)}
+        self._pubs = {self._ros(t, k): self.create_publisher(Float64, self._ros(t, k), qos_for(t))
+                      for k in range(1, self.vehicles + 1) for t in _VELOCITIES}
         self._pubs[c.PICKUP] = self.create_publisher(PickupRequest, c.PICKUP, qos_for(c.PICKUP))
         self._pubs[c.DELIVERED] = self.create_publisher(DeliveryReport, c.DELIVERED,
                                                         qos_for(c.DELIVERED))
@@ -214,9 +231,13 @@ class ShimServerNode(Node):
             self._static[path] = cached
         return cached
 
-    def write(self, topic: p.Topic, value: Any) -> Any:
-        """Queue a client's write to ``topic``; the value as applied (echoed in the reply).
-        Raises ProtocolError with the reason for what the simulator would refuse."""
+    def _ros(self, topic: str, vehicle: int) -> str:
+        return fleet.ros_topic(topic, vehicle, self.vehicles)
+
+    def write(self, topic: p.Topic, value: Any, vehicle: int = 0) -> Any:
+        """Queue a client's write to vehicle ``vehicle``'s ``topic`` (0: the path does not
+        say); the value as applied (echoed in the reply). Raises ProtocolError with the
+        reason for what the simulator would refuse."""
         if topic.name == c.ALGORITHM:
             name = p.algorithm_name(value)
             ok, message = self.call(c.SET_EDF if name == c.EDF else c.SET_FCFS)
@@ -230,20 +251,24 @@ class ShimServerNode(Node):
             if limit is not None and abs(x) > limit:
                 raise p.ProtocolError(400, f'{topic.name} must be within +-{limit:g}, got {x:g}')
             msg: Any = Float64(data=x)
-            self.snapshot.set(topic.name, x)
-        elif topic.name == c.PICKUP:
-            msg = PickupRequest(id=p.report_id(value, topic.name),
-                                time=p.report_time(value, now))
-        elif topic.name == c.DELIVERED:
-            msg = DeliveryReport(id=p.report_id(value, topic.name),
-                                 time=p.report_time(value, now))
+            self.snapshot.set(fleet.key(topic.name, vehicle), x)
+        elif topic.name in (c.PICKUP, c.DELIVERED):
+            msg = (PickupRequest if topic.name == c.PICKUP else DeliveryReport)(
+                id=p.report_id(value, topic.name), time=p.report_time(value, now),
+                vehicle=self._report_vehicle(value, vehicle, topic.name))
         elif topic.name == c.ADD_REQUEST:
             msg = self._package(value)
         else:
             raise p.ProtocolError(405, f'{topic.name} cannot be published to')
-        if not self.outbox.put(Action('publish', topic.name, msg)):
+        if not self.outbox.put(Action('publish', self._ros(topic.name, vehicle), msg)):
             raise p.ProtocolError(503, 'the write queue is full; try again')
         return value
+
+    def _report_vehicle(self, value: dict[str, Any], said: int, topic: str) -> int:
+        """A report's ``vehicle`` field: 1..N in a fleet; 0 with one vehicle, as the
+        course's programs send it (the simulator reads 0 as vehicle 1)."""
+        k = fleet.report_vehicle(value, said, self.vehicles, topic)
+        return k if self.vehicles > 1 else 0
 
     def _package(self, value: dict[str, Any]) -> PackageRequest:
         """/addRequest's dictionary as a PackageRequest, checked by the simulator's own add
@@ -303,6 +328,12 @@ class ShimServerNode(Node):
         getattr(self.get_logger(), level)(text() + more)
 
     # --- executor thread ----------------------------------------------------------------------
+    def _on_report(self, topic: str, msg: PickupRequest | DeliveryReport) -> None:
+        """A pickup or delivery on ROS (from HTTP or an APDS): the latest of its vehicle's."""
+        k = vehicle_of(msg.vehicle)
+        if k <= self.vehicles:
+            self.snapshot.set(fleet.key(topic, k), {'id': int(msg.id), 'time': msg.time})
+
     def _on_queue(self, msg: PackageQueue) -> None:
         self.snapshot.set(c.REQUEST, [
             p.course_package(q.id, q.house_number, q.location_x, q.location_y,

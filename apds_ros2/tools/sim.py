@@ -22,6 +22,7 @@ from apds_ros2.tools.options import (
     add_executor,
     add_foxglove,
     add_scenario,
+    add_vehicles,
     at_least,
     check_foxglove,
     check_simulator,
@@ -44,6 +45,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
             '  GET  /                      the topic table (topic -> type name)\n'
             '  GET  /<topic>               latest value under every alias of its type\n'
             '  POST /<topic>?<type>=<v>    publish (raw 3.5 / FCFS, or JSON {"id": 3})\n'
+            '  GET  /<k>/<topic>, POST ... vehicle k\'s topics (--vehicles N; /<topic>: 1\'s)\n'
             '  GET  /ui/                   the web page (track, AGV, queue, buttons)\n'
             '\ndocs/course-compatibility.md has the protocol, the aliases and the limits.'))
     p.add_argument('--host', default=c.SHIM_HOST,
@@ -56,6 +58,7 @@ def parser(prog: str) -> argparse.ArgumentParser:
     add_scenario(p, 'interactive', "'interactive' (an empty queue, no end: the course "
                                    'simulator)')
     add_algorithm(p, "the scenario's")
+    add_vehicles(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the Add to Q generator')
     p.add_argument('--results', default='',
                    help='write the judge\'s results JSON here when the scenario ends')
@@ -73,19 +76,18 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
     args = parser(prog).parse_args(list(sys.argv[1:] if argv is None else argv))
     sim_params = {'mode': 'realtime', 'real_time_factor': float(args.rtf),
                   'scenario_file': args.scenario, 'algorithm': args.algorithm,
-                  'results_file': args.results, 'seed': args.seed, 'stop_at_end': False}
+                  'results_file': args.results, 'seed': args.seed, 'stop_at_end': False,
+                  'vehicles': int(args.vehicles)}
     check_simulator(sim_params)
     check_foxglove(args)
 
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
-    from rclpy.parameter import Parameter
 
     from apds_ros2.ecs.node import EcsSimNode
     from apds_ros2.node_support import make_executor
-    from apds_ros2.shim.server import ShimServerNode
-    from apds_ros2.tools.sim_endpoint import simulator_args
+    from apds_ros2.tools.sim_endpoint import endpoint_nodes, simulator_args
 
     context = Context()
     rclpy.init(args=simulator_args(prog), context=context)
@@ -96,10 +98,8 @@ def main(argv: Sequence[str] | None = None, prog: str = 'apds sim') -> int:
         if args.record:     # first: it hears the run from its start
             recorder = _recorder(args, context)
             nodes.append(recorder)
-        try:
-            nodes.append(EcsSimNode(context=context, parameter_overrides=[
-                Parameter(k, value=v) for k, v in sim_params.items()]))
-            nodes.append(ShimServerNode(context=context, host=args.host, port=args.port))
+        try:     # the endpoint serves the simulator's vehicles (vehicles: /k/<topic>)
+            nodes.extend(endpoint_nodes(context, sim_params, port=args.port, host=args.host))
         except OSError as exc:
             raise CommandLineError(f'--port: cannot serve on {args.host}:{args.port}: '
                           f'{exc.strerror or exc} (another simulator running?)') from exc
@@ -136,7 +136,7 @@ def _recorder(args: argparse.Namespace, context: Any) -> Any:
     from apds_ros2.system import description as d
     options = d.SystemOptions(mode=c.REALTIME, scenario=args.scenario,
                               algorithm=args.algorithm, real_time_factor=float(args.rtf),
-                              record=args.record)
+                              record=args.record, vehicles=int(args.vehicles))
     return d.RECORDER.node_class()(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in d.parameters(d.RECORDER, options).items()])
 
@@ -161,10 +161,14 @@ def _live_view(context: Any, args: argparse.Namespace) -> Any:
 
 def _announce(args: argparse.Namespace, shim: Any, sim: Any, live_url: str) -> None:
     domain = os.environ.get('ROS_DOMAIN_ID', '0')
+    fleet = f', {shim.vehicles} vehicles' if shim.vehicles > 1 else ''
     print(f'ECS simulator, realtime x{args.rtf:g}, scenario {sim.runner.scenario.name!r}, '
-          f'{sim.world.algorithm}', flush=True)
+          f'{sim.world.algorithm}{fleet}', flush=True)
     print(f'  ros_shim endpoint: {shim.url}   (course programs: ros_shim.py, either version)',
           flush=True)
+    if shim.vehicles > 1:
+        print(f'  vehicles:          {shim.url}1/<topic> .. {shim.url}{shim.vehicles}/<topic> '
+              f'(/<topic>: vehicle 1)', flush=True)
     print(f'  web page:          {shim.url}ui/', flush=True)
     if live_url:
         print(f'  Foxglove:          {live_url}   (Open '
@@ -182,7 +186,7 @@ def _spin(executor: Any, shim: Any, duration: float) -> None:
     def watch() -> None:
         if not announced['driving']:
             v = shim.snapshot.ui_state()
-            if v['vx'] or v['vy'] or v['omega']:
+            if any(a['vx'] or a['vy'] or a['omega'] for a in v['vehicles']):
                 announced['driving'] = True
                 print(f'an APDS is driving (t = {v["time"]:.1f} s)', flush=True)
     with stop_on_signals() as stop:

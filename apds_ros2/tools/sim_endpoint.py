@@ -115,15 +115,18 @@ def endpoint_nodes(ctx: Context, sim_params: dict[str, Any], *, port: int = 0,
                    shim_params: dict[str, Any] | None = None,
                    **shim_kwargs: Any) -> tuple[Any, Any]:
     """The simulator and its endpoint, made in ``ctx`` (not spun): the one place both are
-    built for ``sim_endpoint`` and the grader's cases. ``shim_kwargs``: ShimServerNode's
-    (``host``, ``listen_socket``)."""
+    built for ``./apds sim``, ``sim_endpoint`` and the grader's cases. ``shim_kwargs``:
+    ShimServerNode's (``host``, ``listen_socket``). The endpoint serves as many vehicles as
+    the simulator has (its ``vehicles`` parameter, or the scenario's), unless ``shim_params``
+    says."""
     from apds_ros2.ecs.node import EcsSimNode
     from apds_ros2.shim.server import ShimServerNode
     sim = EcsSimNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in sim_params.items()])
     try:
+        params = {'vehicles': int(sim.world.count), **(shim_params or {})}
         shim = ShimServerNode(context=ctx, port=port, parameter_overrides=[
-            Parameter(k, value=v) for k, v in (shim_params or {}).items()], **shim_kwargs)
+            Parameter(k, value=v) for k, v in params.items()], **shim_kwargs)
     except BaseException:
         destroy_node(sim)
         raise
