@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,11 +15,16 @@ from apds_ros2.tools.options import at_least, command_parser, exit_guarded, outp
 
 
 def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> int:
+    given = sys.argv[1:] if argv is None else list(argv)
+    if any(a == '--vehicles' or a.startswith('--vehicles=') for a in given):
+        from apds_ros2.tools import fleet_experiment  # the fleet's (docs/fleet.md)
+        return fleet_experiment.main(given, prog)
     p = command_parser(prog, (
         'Compare FCFS, EDF and the offline optimum over seeded random workloads: FCFS and '
         'EDF simulated with run_offline, the optimum by branch and bound on the service '
         'model and replayed in the composition. Writes experiment.json, summary.md and '
-        'experiment.png (docs/scheduling.md).'))
+        'experiment.png (docs/scheduling.md). With --vehicles A..B: the fleet\'s experiment '
+        '(./apds experiment --vehicles 1..5 --help).'))
     p.add_argument('--workloads', type=at_least(1), default=40, help='workloads (default 40)')
     p.add_argument('--packages', type=at_least(1), default=8,
                    help='packages per workload (default 8)')
