@@ -39,7 +39,7 @@ import numpy as np
 from apds_ros2 import constants as c
 from apds_ros2.analysis import experiment as one
 from apds_ros2.analysis import fleet_optimum as fo
-from apds_ros2.analysis.service import STEP, wait_ticks
+from apds_ros2.analysis.service import STEP, jobs_from_scenario, wait_ticks
 from apds_ros2.delivery import machine as ds
 from apds_ros2.ecs.world import rounded
 from apds_ros2.system.composition import Composition, OfflineOptions
@@ -210,6 +210,7 @@ def run_block(results: dict[str, Any], track: Track) -> dict[str, Any]:
                                          'requested', 'safety_violations', 'stalls',
                                          'min_separation', 'turn_arounds')}
     block['end'] = results['end']['reason']
+    block['lost'] = results.get('lost')
     block.update(utilisation(results, track))
     if results.get('vehicles'):
         block['delivered_by_vehicle'] = [v['delivered'] for v in results['vehicles']]
@@ -249,14 +250,12 @@ def run_case(job: tuple[FleetSettings, int, int, Calibration]) -> dict[str, Any]
     record: dict[str, Any] = {'index': index, 'seed': one.workload_seed(settings.one(), index),
                               'vehicles': n,
                               'policies': {a: run_block(r, track) for a, r in by_alg.items()}}
-    for alg, r in by_alg.items():
-        if not r['complete']:
-            raise RuntimeError(f'workload {index}, {n} vehicles: the {alg} run did not '
-                               f'complete: {r["end"]}')
     if n == 1:
         record['model'] = {'skipped': SKIP_ONE}
         return rounded(record)
-    jobs = [cal.job(p) for p in sorted(by_alg[c.FCFS]['packages'], key=lambda p: p['id'])]
+    jobs = [cal.job({'id': j.id, 'house': j.house, 'arrival': j.release,
+                     'deadline': j.deadline, 'delivery_time': j.delivery_time})
+            for j in jobs_from_scenario(scenario)]
     free_at = cal.free_at[n]
     model = {alg: fo.simulate_policy(jobs, alg, free_at, cal.lag) for alg in POLICIES}
     best = fo.branch_and_bound(jobs, free_at, cal.lag, node_limit=settings.node_limit)
@@ -264,7 +263,9 @@ def run_case(job: tuple[FleetSettings, int, int, Calibration]) -> dict[str, Any]
         **{alg: _schedule_block(s, jobs, n) for alg, s in model.items()},
         OPTIMAL: {**_schedule_block(best, jobs, n), 'proven': best.proven, 'nodes': best.nodes,
                   'pruned': best.pruned, 'dominated': best.dominated},
-        'error': {alg: model_error(model[alg], by_alg[alg]) for alg in POLICIES},
+        'error': {alg: model_error(model[alg], by_alg[alg]) if by_alg[alg]['complete'] else
+                  {'skipped': f'the run did not complete: {by_alg[alg]["end"]["reason"]}'}
+                  for alg in POLICIES},
     }
     return rounded(record)
 
@@ -305,14 +306,16 @@ def _mean(values: Sequence[float | None]) -> float | None:
 
 
 def summarize(doc: dict[str, Any]) -> dict[str, Any]:
-    """Per N: each policy's mean metrics over the workloads (the runs' and the model's), the
-    judge's counts, the optimum's proofs and the model error."""
+    """Per N: each policy's mean metrics over the workloads (the runs': over those that
+    completed), the judge's counts, the optimum's proofs and the model error (over the runs
+    that completed)."""
     out: dict[str, Any] = {}
     for n in doc['settings']['vehicles']:
         recs = [r for r in doc['records'] if r['vehicles'] == n]
         if not recs:
             continue
-        runs = {alg: {m: _mean([r['policies'][alg][m] for r in recs])
+        runs = {alg: {m: _mean([r['policies'][alg][m] for r in recs
+                                if r['policies'][alg]['complete']])
                       for m in (*METRICS, 'carrying_utilisation')} for alg in POLICIES}
         for alg in POLICIES:
             ps = [r['policies'][alg] for r in recs]
@@ -330,12 +333,13 @@ def summarize(doc: dict[str, Any]) -> dict[str, Any]:
                                      for m in METRICS} for name in names}
             entry['model']['proven'] = sum(r['model'][OPTIMAL]['proven'] for r in recs)
             entry['model']['nodes_max'] = max(r['model'][OPTIMAL]['nodes'] for r in recs)
+            errors = {alg: [r['model']['error'][alg] for r in recs
+                            if 'skipped' not in r['model']['error'][alg]] for alg in POLICIES}
             entry['model']['error'] = {
-                alg: {k: _mean([r['model']['error'][alg][k] for r in recs])
-                      for k in ('makespan', 'max_lateness', 'mean_abs_drop', 'same_vehicle')}
-                for alg in POLICIES}
-            for alg in POLICIES:
-                entry['model']['error'][alg]['max_abs_drop'] = max(
-                    r['model']['error'][alg]['max_abs_drop'] for r in recs)
+                alg: {'runs': len(es),
+                      **{k: _mean([e[k] for e in es]) for k in (
+                          'makespan', 'max_lateness', 'mean_abs_drop', 'same_vehicle')},
+                      'max_abs_drop': max((e['max_abs_drop'] for e in es), default=None)}
+                for alg, es in errors.items()}
         out[str(n)] = entry
     return rounded(out)

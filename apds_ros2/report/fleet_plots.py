@@ -32,6 +32,7 @@ def _num(v: Any, fmt: str = '.1f') -> str:
 def markdown(doc: dict[str, Any], summary: Mapping[str, Any], command: str) -> str:
     """fleet_experiment.md: the settings, the calibration, and a table per N."""
     st, cal = doc['settings'], doc['calibration']
+    summary = {str(n): e for n, e in summary.items()}
     lines = [
         '# The fleet: FCFS vs EDF vs the optimum against N', '',
         f'Produced by `{command}`.', '',
@@ -59,6 +60,12 @@ def markdown(doc: dict[str, Any], summary: Mapping[str, Any], command: str) -> s
                          f"{_num(r['carrying_utilisation'], '.3f')} | {r['safety_violations']} "
                          f"| {r['stalls']} | {_num(r['min_separation'])} | "
                          f"{r['complete']}/{e['workloads']} |")
+        lost = [f"workload {r['index']} {alg}: vehicle {r['policies'][alg]['lost']['vehicle']} "
+                f"lost at {r['policies'][alg]['lost']['time']:.1f} s"
+                for r in doc['records'] if str(r['vehicles']) == n for alg in POLICIES
+                if not r['policies'][alg]['complete'] and r['policies'][alg].get('lost')]
+        if lost:
+            lines += ['', 'Not completed (left out of the means): ' + '; '.join(lost) + '.']
         m = e['model']
         if 'skipped' in m:
             lines += ['', f"Optimum skipped: {m['skipped']}.", '']
@@ -71,9 +78,13 @@ def markdown(doc: dict[str, Any], summary: Mapping[str, Any], command: str) -> s
                       f"{m['nodes_max']} prefixes bounded). Model error (model - run):"]
         for alg in POLICIES:
             er = m['error'][alg]
-            lines.append(f"- {alg}: makespan {er['makespan']:+.1f} s, max lateness "
-                         f"{er['max_lateness']:+.1f} s, drop-offs {er['mean_abs_drop']:.1f} s "
-                         f"off on average ({er['max_abs_drop']:.1f} s at most), "
+            if not er['runs']:
+                lines.append(f'- {alg}: no run completed')
+                continue
+            lines.append(f"- {alg} ({er['runs']} runs): makespan {er['makespan']:+.1f} s, "
+                         f"max lateness {er['max_lateness']:+.1f} s, drop-offs "
+                         f"{er['mean_abs_drop']:.1f} s off on average "
+                         f"({er['max_abs_drop']:.1f} s at most), "
                          f"{100 * er['same_vehicle']:.0f}% on the same vehicle")
         lines.append('')
     return '\n'.join(lines)

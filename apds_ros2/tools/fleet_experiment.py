@@ -73,6 +73,10 @@ def main(argv: Sequence[str] | None = None, prog: str = './apds experiment') -> 
 
     def show(r: dict[str, Any]) -> None:
         runs = r['policies']
+        if not all(b['complete'] for b in runs.values()):
+            print(f"N={r['vehicles']} workload {r['index']}: not completed: "
+                  + ', '.join(f"{a} {b['end']}" for a, b in runs.items()), flush=True)
+            return
         print(f"N={r['vehicles']} workload {r['index']}: makespan FCFS "
               f"{runs['FCFS']['makespan']:.1f} EDF {runs['EDF']['makespan']:.1f}, max lateness "
               f"FCFS {runs['FCFS']['max_lateness']:.1f} EDF {runs['EDF']['max_lateness']:.1f}",
