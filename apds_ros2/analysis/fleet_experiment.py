@@ -49,7 +49,7 @@ POLICIES = (c.FCFS, c.EDF)
 OPTIMAL = 'OPTIMAL'
 METRICS = ('makespan', 'max_lateness', 'utilisation')
 WINDOW_PER_PACKAGE = 25          # s of arrival window per package (2500 s for 100)
-NODE_LIMIT = 20_000
+NODE_LIMIT = fo.NODE_LIMIT      # prefixes bounded before branch and bound gives up proving
 CAL_AT = 1.0                     # s: when the calibration's packages arrive
 SKIP_ONE = ('one vehicle: the course DS chooses its way round (turning round where it pays), '
             'so the one-way fleet model does not hold; the one-vehicle optimum '

@@ -64,17 +64,17 @@ def markdown(doc: dict[str, Any], summary: Mapping[str, Any], command: str) -> s
                 f"lost at {r['policies'][alg]['lost']['time']:.1f} s"
                 for r in doc['records'] if str(r['vehicles']) == n for alg in POLICIES
                 if not r['policies'][alg]['complete'] and r['policies'][alg].get('lost')]
-        if lost:
-            lines += ['', 'Not completed (left out of the means): ' + '; '.join(lost) + '.']
+        note = (['', 'Not completed (left out of the means): ' + '; '.join(lost) + '.']
+                if lost else [])
         m = e['model']
         if 'skipped' in m:
-            lines += ['', f"Optimum skipped: {m['skipped']}.", '']
+            lines += [*note, '', f"Optimum skipped: {m['skipped']}.", '']
             continue
         for name in (*POLICIES, OPTIMAL):
             lines.append(f"| MODEL {name} | {_num(m[name]['makespan'])} | "
                          f"{_num(m[name]['max_lateness'])} | "
                          f"{_num(m[name]['utilisation'], '.3f')} | | | | | |")
-        lines += ['', f"Optimum proven on {m['proven']}/{e['workloads']} workloads (at most "
+        lines += [*note, '', f"Optimum proven on {m['proven']}/{e['workloads']} workloads (at most "
                       f"{m['nodes_max']} prefixes bounded). Model error (model - run):"]
         for alg in POLICIES:
             er = m['error'][alg]
