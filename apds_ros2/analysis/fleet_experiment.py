@@ -127,7 +127,8 @@ def _picked(comp: Composition, pid: int) -> float | None:
 def measure_legs(track: Track) -> tuple[float, dict[int, float], dict[int, float]]:
     """(lag, to_drop per house, busy per house) from one one-way vehicle (module docstring)."""
     lag, to_drop, busy = math.nan, {}, {}
-    one_way = {'ds': ds.DsParams(direction_rule=ds.DirectionRule.ONE_WAY)}
+    one_way = {'ds': ds.DsParams(direction_rule=ds.DirectionRule.ONE_WAY),
+               'controller': OfflineOptions.fleet_controller}   # as a fleet's AGV drives
     for h in sorted(track.houses):
         scenario = {'name': f'calibrate-house-{h}', 'requests': _requests([h, h, h]),
                     'end': {'all_delivered': True, 'max_time': 5000}}

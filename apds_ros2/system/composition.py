@@ -54,6 +54,7 @@ class OfflineOptions:
     track_file: str = ''
     agv: agv.AgvParams = field(default_factory=agv.AgvParams)
     controller: str = controllers.SPEC  # or 'tracker' (apds_ros2/agv/tracker.py)
+    fleet_controller: str = controllers.TRACKER   # a fleet's AGVs' (docs/fleet.md)
     ds: ds.DsParams = field(default_factory=ds.DsParams)
     step: float = c.CONTROL_PERIOD_S
     substeps: int = 10
@@ -139,7 +140,8 @@ class Composition:
             self.machines = {alg: scheduler(alg) for alg in c.ALGORITHMS}
             self.ds_params = o.ds
         self.active = self.world.algorithm
-        self.controller = controller or controllers.make(o.controller, o.agv)
+        self.controller = controller or controllers.make(
+            o.fleet_controller if self.fleet else o.controller, o.agv)
         self.cars = [_Car(self.controller.initial_state(), ds.DsState() if not self.fleet else
                           ds.start_state(self.track, v.x, v.y, self.ds_params))
                      for v in self.world.vehicles]

@@ -19,6 +19,7 @@ from typing import Any
 from apds_ros2 import constants as c
 
 PACKAGE = 'apds_ros2'
+FLEET_CONTROLLER = 'tracker'   # a fleet's AGVs' controller unless told (docs/fleet.md)
 MAX_VEHICLES = 32             # ecs/world.py's bound (the road holds fewer: fleet/traffic.py)
 RESPAWN_JOIN_SETTLE_S = 0.5    # a respawned node's join_settle (docs/reliability.md)
 RESPAWN_EXTERNAL = 'external'  # the manager's respawn mode when a supervisor restarts nodes
@@ -236,6 +237,8 @@ def parameters(spec: NodeSpec, options: SystemOptions, *, results_file: str | No
     if spec.vehicle:
         values.update({'vehicle': spec.vehicle, 'vehicles': n})
     if spec.name == AGV.name:
+        if spec.vehicle:       # a fleet's AGVs track the centreline (docs/fleet.md)
+            values['controller'] = FLEET_CONTROLLER
         values.update(options.agv_overrides)
     if spec.name == DS.name:
         values.update(options.ds_overrides)
@@ -261,7 +264,8 @@ def run_json(options: SystemOptions) -> str:
     from apds_ros2.delivery.machine import DsParams
     return json.dumps({
         'mode': options.mode, 'scenario': options.scenario, 'algorithm': options.algorithm,
-        'controller': options.agv_overrides.get('controller', SPEC),
+        'controller': options.agv_overrides.get(
+            'controller', FLEET_CONTROLLER if vehicle_count(options) > 1 else SPEC),
         'turn_clock': options.agv_overrides.get('turn_clock', AgvParams.turn_clock),
         'direction_rule': options.ds_overrides.get('direction_rule', DsParams.direction_rule),
         'real_time_factor': float(options.real_time_factor)}, sort_keys=True)

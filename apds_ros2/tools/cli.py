@@ -220,11 +220,13 @@ def demo(argv: Sequence[str]) -> int:
         _say(f'graph: captured without {", ".join(missing(graph))}')
     from functools import partial
 
+    from apds_ros2.agv.controllers import SPEC
     from apds_ros2.analysis.comparison import optimal_comparison
     from apds_ros2.report.build import write_report
     from apds_ros2.tools.report_summary import offline_options, optimum_model, print_summary
-    optimum = optimum_model(args.optimum, args.controller, args.direction_rule)
-    offline = offline_options(args.scenario, args.controller, args.turn_clock,
+    controller = args.controller or SPEC        # the one AGV's default (a fleet's: tracker)
+    optimum = optimum_model(args.optimum, controller, args.direction_rule)
+    offline = offline_options(args.scenario, controller, args.turn_clock,
                               args.direction_rule)
     fleet = any('vehicles' in r for r in by_alg.values())
     try:

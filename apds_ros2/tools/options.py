@@ -20,7 +20,6 @@ from typing import Any, NoReturn
 
 from apds_ros2 import constants as c
 from apds_ros2.agv.controllers import NAMES as CONTROLLERS
-from apds_ros2.agv.controllers import SPEC
 from apds_ros2.agv.machine import TURN_CLOCKS
 from apds_ros2.delivery.machine import DIRECTION_RULES
 from apds_ros2.ecs.config import ConfigError, scenario_path, shipped_scenarios
@@ -188,9 +187,10 @@ def add_agv_options(p: argparse.ArgumentParser) -> None:
                    help="t in the AGV's turn speed 30/(1+e^-(t-5)): since entering the turn "
                         f"('{TURN_CLOCKS[0]}', default) or since the run started "
                         f"('{TURN_CLOCKS[1]}')")
-    p.add_argument('--controller', choices=CONTROLLERS, default=SPEC,
-                   help="the AGV's controller: the spec's Fig. 2 machine (default) or the PD "
-                        'tracking controller (docs/agv.md)')
+    p.add_argument('--controller', choices=CONTROLLERS, default=None,
+                   help="the AGV's controller: the spec's Fig. 2 machine (default for one "
+                        "AGV) or the PD tracking controller (docs/agv.md; a fleet's default, "
+                        'docs/fleet.md)')
 
 
 def add_node_options(p: argparse.ArgumentParser) -> None:
@@ -252,7 +252,8 @@ def ds_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def agv_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The AGV node's parameters from ``add_agv_options``' options."""
-    return {'turn_clock': args.turn_clock, 'controller': args.controller}
+    return {'turn_clock': args.turn_clock,
+            **({'controller': args.controller} if args.controller else {})}
 
 
 # The simulator's parameters the commands set from an option (ecs/config.py PARAMETERS).
