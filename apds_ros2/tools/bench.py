@@ -52,6 +52,8 @@ BENCHES: dict[str, tuple[str, str]] = {
     'realtime': ('bench_realtime_factor.py', "the simulator's achieved real-time factor"),
     'shim': ('bench_shim_load.py', 'the ros_shim endpoint: requests/s and latency'),
     'record': ('bench_record.py', 'lockstep Table 1 with and without --record: slowdown, bag'),
+    'fleet': ('bench_fleet.py', 'lockstep speed and CPU per simulated second against N '
+              'vehicles, one process and across hosts'),
     'speed': ('bench_speed.py', 'lockstep Table 1 as a multiple of real time, idle and loaded'),
 }
 

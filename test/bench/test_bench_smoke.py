@@ -5,8 +5,10 @@ the figures depend on the machine; that the benchmark measured something is what
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -15,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from apds_ros2.tools.bench import BENCHES, ROOT, lock_free_domain
+from apds_ros2.tools.bench import BENCH_DIR, BENCHES, ROOT, lock_free_domain
 
 pytestmark = pytest.mark.system
 
@@ -69,3 +71,33 @@ def test_quick_run_records_figures(name: str, quick_runs: dict) -> None:
     assert any(isinstance(f['value'], (int, float)) for f in figures), figures
     runs = result['runs']
     assert runs and all(len(r['load_1min']) == 2 for r in runs)
+
+
+def test_fleet_quick_run_times_one_process_and_hosts(quick_runs: dict) -> None:
+    """The fleet's smoke run: N = 1 and 2 in one process, N = 2 across hosts when root (else
+    the reason it skipped them), each with its stepping and its CPU."""
+    out, proc = quick_runs['fleet']
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / 'fleet.json').read_text())
+    ran = sorted((r['mode'], r['vehicles']) for r in result['runs'])
+    hosts = [('hosts', 2)] if os.geteuid() == 0 and shutil.which('ip') else []
+    assert ran == sorted([('one process', 1), ('one process', 2), *hosts])
+    assert (result['hosts_skipped'] is None) == bool(hosts)
+    assert all(r['stepping'] > 0 and r['cpu'] > 0 and r['complete'] for r in result['runs'])
+
+
+def test_a_fleet_run_that_records_nothing_fails(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    spec = importlib.util.spec_from_file_location('bench_fleet', BENCH_DIR / 'bench_fleet.py')
+    fleet = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fleet)
+
+    def fails(vehicles: int, scenario: str) -> dict:
+        raise RuntimeError(f'no run of {vehicles} vehicles')
+    monkeypatch.setattr(fleet, 'ensure_domain', lambda: 0)
+    monkeypatch.setattr(fleet, 'isolated', fails)
+    monkeypatch.setattr(fleet, 'on_hosts', fails)
+    with pytest.raises(SystemExit) as stop:
+        fleet.main(['--quick', '--out', str(tmp_path / 'out')])
+    assert 'recorded 0 runs' in str(stop.value.code)
+    assert not (tmp_path / 'out').exists()
