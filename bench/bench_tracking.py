@@ -80,7 +80,7 @@ def lap(name: str, pose: tuple[float, float, float], cap_s: float) -> dict:
         world.set_velocity(out.x_velocity, out.y_velocity, out.angular_velocity)
         k += 1
         world.advance(STEP, now=k * STEP)
-        here = track.project(world.x, world.y, world._hint).s
+        here = track.project(world.x, world.y, world.v1.hint).s
         if last is not None:
             travelled += (here - last + length / 2) % length - length / 2
         last = here
