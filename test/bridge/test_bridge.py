@@ -276,8 +276,10 @@ def test_the_bridge_command_takes_the_shared_node_options():
     from apds_ros2.tools.bridge import parser
     from apds_ros2.tools.options import CommandLineError, agv_overrides
     args = parser('apds bridge').parse_args([])
+    # no --controller: the AGV's own default (the spec's machine; a fleet's: the tracker)
     assert (args.executor, args.controller, args.turn_clock, args.algorithm) == (
-        'events', 'spec', 'state', '')
+        'events', None, 'state', '')
+    assert 'controller' not in agv_overrides(args)
     args = parser('apds bridge').parse_args(['--controller', 'tracker', '--turn-clock', 'run',
                                              '--algorithm', c.EDF, '--executor', 'single'])
     assert agv_overrides(args) == {'turn_clock': 'run', 'controller': 'tracker'}
