@@ -231,7 +231,8 @@ def demo(argv: Sequence[str]) -> int:
     fleet = any('vehicles' in r for r in by_alg.values())
     try:
         written = write_report(out, by_alg, plots=not args.no_plots, graph=graph,
-                               optimal=fleet_optimum(by_alg, args.scenario) if fleet else
+                               # a fleet's optimum is the experiment's (docs/fleet.md)
+                               optimal=None if fleet else
                                partial(optimal_comparison, by_alg, optimum, offline),
                                helper=worker)
     finally:
@@ -344,16 +345,6 @@ def run(argv: Sequence[str]) -> int:
         _say(json.dumps({k: results[k] for k in ('requested', 'delivered', 'max_lateness',
                                                   'makespan', 'latest_drop_off', 'complete')}))
     return 0
-
-
-def fleet_optimum(by_alg: dict[str, dict], scenario: str) -> Callable[[], dict] | None:
-    """A fleet's optimum beside its runs (analysis/fleet_experiment.py), if that model is
-    there; None: the report says there is none."""
-    try:
-        from apds_ros2.analysis.fleet_experiment import demo_optimum
-    except ImportError:
-        return None
-    return lambda: demo_optimum(by_alg, scenario)
 
 
 def _delegate(module: str, prog: str) -> Callable[[Sequence[str]], int]:
