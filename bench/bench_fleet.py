@@ -21,8 +21,8 @@ vehicles on Table 1 at least 50x real time in one process (stepping, the median)
 
 Every configuration is repeated (--repeats, default 2; the median is reported), the
 repetitions interleaved so that the load drifts over all of them alike. --quick: one
-repetition of N = 1 and 2 on two_in_turn.yaml in one process, and one hosts run with N = 2 on
-it if the machine is root (skipped with the reason otherwise).
+repetition of N = 1 and 2 on two_in_turn.yaml in one process (the hosts path has its own test,
+test/fleet/test_fleet_hosts.py, so the suite does not run it twice).
 
     python bench/bench_fleet.py [--repeats 2] [--vehicles 1,2,3,5] [--hosts-vehicles 1,2,3,5]
                                 [--hosts-on table1] [--out out/bench] [--quick]
@@ -320,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix='apds-bench-fleet-') as tmp:
         if args.quick:
             scenarios = {Path(QUICK_SCENARIO).stem: QUICK_SCENARIO}
-            hosts_keys = set() if skipped else set(scenarios)
+            hosts_keys = set()      # the hosts path's own test: test/fleet/test_fleet_hosts.py
         else:
             path = Path(tmp) / 'fleet-workload.yaml'
             path.write_text(yaml.safe_dump(workload(WORKLOAD, 0), sort_keys=False))
@@ -349,6 +349,8 @@ def main(argv: list[str] | None = None) -> int:
 def hosts_text(skipped: str, keys: set[str], scenarios: dict[str, str], ns: tuple[int, ...],
                quick: bool) -> str:
     """What ran across hosts, and why not more (the .md says it)."""
+    if quick:
+        return 'not run (--quick; test/fleet/test_fleet_hosts.py runs the fleet across hosts)'
     if skipped:
         return f'skipped: {skipped}'
     if not keys:

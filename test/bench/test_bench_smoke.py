@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -73,16 +72,15 @@ def test_quick_run_records_figures(name: str, quick_runs: dict) -> None:
     assert runs and all(len(r['load_1min']) == 2 for r in runs)
 
 
-def test_fleet_quick_run_times_one_process_and_hosts(quick_runs: dict) -> None:
-    """The fleet's smoke run: N = 1 and 2 in one process, N = 2 across hosts when root (else
-    the reason it skipped them), each with its stepping and its CPU."""
+def test_fleet_quick_run_times_one_process(quick_runs: dict) -> None:
+    """The fleet's smoke run: N = 1 and 2 in one process, each with its stepping and its CPU
+    (across hosts: test/fleet/test_fleet_hosts.py, not run twice in the suite)."""
     out, proc = quick_runs['fleet']
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / 'fleet.json').read_text())
     ran = sorted((r['mode'], r['vehicles']) for r in result['runs'])
-    hosts = [('hosts', 2)] if os.geteuid() == 0 and shutil.which('ip') else []
-    assert ran == sorted([('one process', 1), ('one process', 2), *hosts])
-    assert (result['hosts_skipped'] is None) == bool(hosts)
+    assert ran == [('one process', 1), ('one process', 2)]
+    assert 'test_fleet_hosts' in result['hosts']
     assert all(r['stepping'] > 0 and r['cpu'] > 0 and r['complete'] for r in result['runs'])
 
 
